@@ -1,0 +1,17 @@
+# ReinVBC pipeline: collect -> decode -> train_dynamics -> train_policy -> evaluate.
+# Each stage is one `reinvbc` subcommand over library code; each lists exactly the params it reads.
+stages:
+  collect:
+    cmd: reinvbc collect --params params.yaml --out data/raw --metrics metrics/collect.json
+    deps:
+      - pipeline/sim
+      - pipeline/canbus
+      - pipeline/stages/collect.py
+      - data/dbc
+    params:
+      - collect
+    outs:
+      - data/raw/${collect.campaign}
+    metrics:
+      - metrics/collect.json:
+          cache: false

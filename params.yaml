@@ -1,0 +1,20 @@
+# ReinVBC parameters, grouped by stage: each DVC stage lists exactly the keys it reads.
+# Profiles (profiles/*.yaml) overlay these values: `reinvbc params --profile tiny --write params.yaml`.
+collect:
+  campaign: paper36            # folder under data/raw/
+  controllers: [rule, random]  # the paper's data-collection policies
+  scenarios: [high_adhesion_straight, low_adhesion_straight, split_friction_straight]
+  runs_per_cell: 6             # per controller x surface: 5 train + 1 validation (36 runs)
+  val_runs_per_cell: 1
+  speed_kmh: 40.0              # braking speed of data collection
+  speed_jitter_kmh: 1.5        # run-to-run variation (uniform +-)
+  pedal_force_n: [420.0, 560.0]
+  mu_scale: [0.95, 1.05]       # friction level of the day
+  pre_roll_s: [0.8, 1.2]       # logged cruising before brake onset
+  track: test_track            # test_track (asphalt / wet basalt) or hil_rig (concrete / ice)
+  seed: 7
+  log_format: blf              # blf | asc | log | trc | csv
+  start_time: "2026-06-01T09:00:00+00:00"
+  noise_scale: 1.0             # sensor noise multiplier
+  fault_drop: 0.0              # bus faults per frame (for testing the decoder)
+  fault_bad_checksum: 0.0

@@ -1,0 +1,1 @@
+"""ReinVBC: offline model-based RL for vehicle braking control."""

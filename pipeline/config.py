@@ -1,0 +1,91 @@
+"""``params.yaml`` → typed, validated configuration per stage. Library modules never read the file.
+
+``params.yaml`` is grouped by stage (DVC tracks each stage's keys). Profiles (``profiles/*.yaml``) are overlays
+of the keys they change; ``reinvbc params --profile NAME`` writes the merged file.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pipeline.sim.campaign import CampaignParams
+from pipeline.sim.controllers import CONTROLLERS
+from pipeline.sim.scenarios import CATALOGUE
+
+PROFILES_DIR = "profiles"
+
+
+def load_params(path: str | Path = "params.yaml") -> dict[str, Any]:
+    """The parsed parameter file, with a clear error when it is missing or not a mapping."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"parameter file not found: {path}")
+    doc = yaml.safe_load(path.read_text())
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a mapping of stage sections")
+    return doc
+
+
+def deep_merge(base: dict, overlay: dict) -> dict:
+    """``overlay`` merged into a copy of ``base`` (nested mappings merge, everything else replaces)."""
+    out = copy.deepcopy(base)
+    for key, val in overlay.items():
+        out[key] = deep_merge(out[key], val) if isinstance(val, dict) and isinstance(out.get(key), dict) else val
+    return out
+
+
+def apply_profile(params: dict, profile: str, root: str | Path = ".") -> dict:
+    """Parameters with a profile overlay applied (``default`` is the file as it is)."""
+    if profile == "default":
+        return params
+    path = Path(root) / PROFILES_DIR / f"{profile}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in (Path(root) / PROFILES_DIR).glob("*.yaml"))
+        raise FileNotFoundError(f"unknown profile {profile!r}; known: default, {', '.join(known)}")
+    return deep_merge(params, yaml.safe_load(path.read_text()) or {})
+
+
+def _build(cls: type, section: dict, where: str) -> Any:
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(section) - set(fields))
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {unknown}; allowed: {sorted(fields)}")
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in section.items()}
+    return cls(**kwargs)
+
+
+@dataclasses.dataclass(frozen=True)
+class CollectConfig:
+    """The ``collect`` stage: the campaign, the log format and optional bus faults."""
+
+    campaign: CampaignParams
+    log_format: str = "blf"
+    start_time: str = "2026-06-01T09:00:00+00:00"
+    noise_scale: float = 1.0
+    fault_drop: float = 0.0
+    fault_bad_checksum: float = 0.0
+
+
+def collect_config(params: dict) -> CollectConfig:
+    """Validated ``collect`` section."""
+    sec = dict(params.get("collect") or {})
+    outer = {k: sec.pop(k) for k in ("log_format", "start_time", "noise_scale", "fault_drop",
+                                     "fault_bad_checksum") if k in sec}
+    if "campaign" in sec:
+        sec["name"] = sec.pop("campaign")
+    camp = _build(CampaignParams, sec, "params collect")
+    for c in camp.controllers:
+        if c not in CONTROLLERS:
+            raise ValueError(f"params collect.controllers: unknown controller {c!r}; known: {list(CONTROLLERS)}")
+    for s in camp.scenarios:
+        if s not in CATALOGUE:
+            raise ValueError(f"params collect.scenarios: unknown scenario {s!r}; known: {list(CATALOGUE)}")
+    cfg = CollectConfig(camp, **outer)
+    if cfg.log_format not in ("blf", "asc", "log", "trc", "csv"):
+        raise ValueError(f"params collect.log_format: {cfg.log_format!r} is not a writable log format")
+    return cfg

@@ -1,0 +1,97 @@
+"""Braking metrics of the data contract, on one run's time series (pure functions, any uniform sample rate).
+
+- braking distance (m): from brake onset (first sample with ``f_brake`` over a threshold) until ``v < v_eps``;
+- deviation (deg): |heading at stop − expected heading|, headings integrated from ``yaw_rate`` and from the
+  kinematic ``yaw_rate_exp`` of the steering; plus peak |yaw_rate − yaw_rate_exp| and lateral offset (m);
+- wheel lock-up: a wheel with ``eta > 0.9`` for longer than 0.1 s while ``v > 10 km/h``; total lock time (s);
+- stopping efficiency: ideal (friction-limit) distance / distance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from pipeline.contract import KMH_PER_MS, expected_yaw_rate, slip_ratio
+
+BRAKE_ONSET_N = 30.0  #: pedal force that marks brake onset (N)
+LOCK_SLIP = 0.9
+LOCK_MIN_S = 0.1
+LOCK_MIN_SPEED_KMH = 10.0
+
+
+@dataclass(frozen=True)
+class BrakingMetrics:
+    """What a braking engineer reads off one stop."""
+
+    stopped: bool  #: v fell below v_eps within the record
+    v0_kmh: float  #: speed at brake onset
+    distance_m: float
+    stop_time_s: float  #: from brake onset
+    deviation_deg: float
+    peak_yaw_error: float  #: rad/s
+    lateral_offset_m: float
+    lockup: bool
+    lock_time_s: float  #: summed over wheels, counting only lock episodes longer than LOCK_MIN_S
+    lock_time_per_wheel_s: tuple[float, float, float, float]
+    stopping_efficiency: float  #: NaN when the ideal distance is unknown
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _cumtrapz(y: np.ndarray, dt: float) -> np.ndarray:
+    out = np.zeros_like(y, dtype=np.float64)
+    out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1])) * dt
+    return out
+
+
+def lock_times(v_kmh: np.ndarray, w_kmh: np.ndarray, dt: float, v_eps_kmh: float = 1.0) -> np.ndarray:
+    """Per wheel, the total time (s) spent in lock episodes longer than ``LOCK_MIN_S`` above 10 km/h."""
+    locked = (slip_ratio(v_kmh, w_kmh, v_eps_kmh) > LOCK_SLIP) & (np.asarray(v_kmh)[:, None] > LOCK_MIN_SPEED_KMH)
+    out = np.zeros(locked.shape[1])
+    for i in range(locked.shape[1]):
+        edges = np.diff(np.concatenate([[0], locked[:, i].astype(np.int8), [0]]))
+        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        runs = (ends - starts) * dt
+        out[i] = runs[runs > LOCK_MIN_S + 1e-9].sum()
+    return out
+
+
+def braking_metrics(t: np.ndarray, v_kmh: np.ndarray, yaw_rate: np.ndarray, steer: np.ndarray,
+                    f_brake: np.ndarray, w_kmh: np.ndarray, *, steering_ratio: float, wheelbase_m: float,
+                    ideal_distance_m: float = float("nan"), v_eps_kmh: float = 1.0) -> BrakingMetrics:
+    """Metrics of one stop from uniformly sampled channels (contract units; ``w_kmh`` has shape ``(T, 4)``)."""
+    t = np.asarray(t, dtype=np.float64)
+    dt = float(np.median(np.diff(t)))
+    braking = np.flatnonzero(np.asarray(f_brake) > BRAKE_ONSET_N)
+    if braking.size == 0:
+        raise ValueError("no brake application in this record (f_brake never exceeds "
+                         f"{BRAKE_ONSET_N} N)")
+    i0 = braking[0]
+    below = np.flatnonzero(np.asarray(v_kmh[i0:]) < v_eps_kmh)
+    stopped = below.size > 0
+    i1 = i0 + (below[0] if stopped else len(t) - 1 - i0)
+    sl = slice(i0, i1 + 1)
+    v_ms = np.asarray(v_kmh[sl], dtype=np.float64) / KMH_PER_MS
+    distance = float(_cumtrapz(v_ms, dt)[-1])
+    yr_exp = expected_yaw_rate(v_kmh[sl], steer[sl], steering_ratio, wheelbase_m)
+    yaw_err = np.asarray(yaw_rate[sl]) - yr_exp
+    heading_err = _cumtrapz(yaw_err, dt)
+    lateral = float(_cumtrapz(v_ms * np.sin(heading_err), dt)[-1])
+    locks = lock_times(v_kmh[sl], w_kmh[sl], dt, v_eps_kmh)
+    eff = ideal_distance_m / distance if distance > 0 else float("nan")
+    return BrakingMetrics(
+        stopped=bool(stopped),
+        v0_kmh=float(v_kmh[i0]),
+        distance_m=distance,
+        stop_time_s=float(t[i1] - t[i0]),
+        deviation_deg=float(np.degrees(abs(heading_err[-1]))),
+        peak_yaw_error=float(np.abs(yaw_err).max()),
+        lateral_offset_m=lateral,
+        lockup=bool(locks.sum() > 0),
+        lock_time_s=float(locks.sum()),
+        lock_time_per_wheel_s=tuple(float(x) for x in locks),
+        stopping_efficiency=float(eff),
+    )

@@ -1,0 +1,52 @@
+"""Figures people read instead of numbers: a braking run like the paper's speed-curve figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from pipeline.contract import WHEELS, slip_ratio  # noqa: E402
+from pipeline.fileio import atomic_path  # noqa: E402
+
+WHEEL_COLOURS = {"fl": "tab:blue", "fr": "tab:orange", "rl": "tab:green", "rr": "tab:red"}
+
+
+def braking_figure(t: np.ndarray, ch: dict[str, np.ndarray], title: str, path: str | Path,
+                   u: np.ndarray | None = None, t_u: np.ndarray | None = None) -> Path:
+    """PNG: vehicle speed (dashed) and wheel speeds (solid), slips, wheel pressures, valve codes.
+
+    ``ch`` maps contract channel names to arrays over ``t`` (s); ``u (T50, 4)`` valve codes at times ``t_u``.
+    """
+    rows = 4 if u is not None else 3
+    fig, ax = plt.subplots(rows, 1, figsize=(9, 2.3 * rows), sharex=True)
+    ax[0].plot(t, ch["v"], "k--", lw=1.5, label="v")
+    for w in WHEELS:
+        ax[0].plot(t, ch[f"w_{w}"], color=WHEEL_COLOURS[w], lw=1, label=f"w_{w}")
+    ax[0].set_ylabel("speed (km/h)")
+    ax[0].legend(ncol=5, fontsize=8)
+    eta = np.clip(slip_ratio(ch["v"], np.stack([ch[f"w_{w}"] for w in WHEELS], axis=1)), 0, 1)
+    for j, w in enumerate(WHEELS):
+        ax[1].plot(t, eta[:, j], color=WHEEL_COLOURS[w], lw=1)
+    ax[1].axhspan(0.1, 0.2, color="0.9", zorder=0)
+    ax[1].set_ylabel("slip")
+    for w in WHEELS:
+        ax[2].plot(t, ch[f"p_{w}"], color=WHEEL_COLOURS[w], lw=1)
+    ax[2].set_ylabel("pressure (MPa)")
+    if u is not None:
+        for j, w in enumerate(WHEELS):
+            ax[3].step(t_u, u[:, j] + 0.08 * (j - 1.5), where="post", color=WHEEL_COLOURS[w], lw=1)
+        ax[3].set_yticks([0, 1, 2, 3], ["hold", "incr", "decr", "none"])
+        ax[3].set_ylabel("valve")
+    ax[-1].set_xlabel("t (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path

@@ -1,0 +1,62 @@
+"""The controller interface and the three simple controllers of the paper's data collection."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.contract import OBS_CHANNELS, WHEEL_SPEED_CHANNELS, Valve, slip_ratio
+from pipeline.sim import noise
+
+I_V = OBS_CHANNELS.index("v")
+I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
+V_EPS_KMH = 1.0
+
+
+class Controller:
+    """Maps the latest measured observation ``(B, 18)`` to valve codes ``(B, 4)``; may keep state."""
+
+    name = "controller"
+
+    def reset(self, seeds: np.ndarray) -> None:
+        """Start a new batch of episodes (one seed each)."""
+        self.seeds = np.asarray(seeds, dtype=np.uint64)
+        self.n = 0
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class NoControl(Controller):
+    """Code 3 on every wheel: pressure follows the master cylinder (the car without ABS)."""
+
+    name = "no_control"
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return np.full((obs.shape[0], 4), int(Valve.NO_CONTROL), dtype=np.int64)
+
+
+class RuleController(Controller):
+    """The paper's data-collection rule (Section "Data Collection") on measured slip ``eta = 1 - w/v``.
+
+    ``eta < 0.03`` → no control (3); ``< 0.1`` → increase (1); ``< 0.2`` → hold (0); else decrease (2).
+    """
+
+    name = "rule"
+    thresholds = (0.03, 0.1, 0.2)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        eta = slip_ratio(obs[:, I_V], obs[:, I_W], V_EPS_KMH)
+        t1, t2, t3 = self.thresholds
+        return np.select([eta < t1, eta < t2, eta < t3], [Valve.NO_CONTROL, Valve.INCREASE, Valve.HOLD],
+                         Valve.DECREASE).astype(np.int64)
+
+
+class RandomController(Controller):
+    """Uniform random code per wheel and step, reproducible from the episode seed (counter-based draws)."""
+
+    name = "random"
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        u = noise.integers(self.seeds, self.n, 4, 4, stream=7)
+        self.n += 1
+        return u

@@ -1,0 +1,1 @@
+"""DVC stage entry points: each reads its config, calls the library, writes outputs, logs to MLflow."""
