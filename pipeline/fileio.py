@@ -13,8 +13,9 @@ from typing import Any
 
 
 def temp_path(path: Path) -> Path:
-    """A hidden sibling of ``path`` with the same suffixes, for writing before the rename."""
-    return path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.partial{''.join(path.suffixes)}")
+    """A hidden sibling of ``path`` with the same name and suffixes (writers that pick a format by suffix
+    still work), for writing before the rename."""
+    return path.with_name(f".partial-{uuid.uuid4().hex[:8]}-{path.name}")
 
 
 @contextmanager

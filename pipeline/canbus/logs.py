@@ -7,12 +7,12 @@ partial log) and a clear error for unsupported formats.
 
 from __future__ import annotations
 
-import os
-import uuid
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import can
+
+from pipeline.fileio import atomic_path
 
 WRITE_FORMATS = (".blf", ".asc", ".log", ".trc", ".csv")
 READ_FORMATS = (".blf", ".asc", ".log", ".trc", ".csv", ".mf4")
@@ -32,17 +32,9 @@ def write_log(path: str | Path, messages: Iterable[can.Message]) -> Path:
     fmt = log_format(path)
     if fmt not in WRITE_FORMATS:
         raise ValueError(f"cannot write CAN log format {fmt or path.name!r}; supported: {', '.join(WRITE_FORMATS)}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    gz = ".gz" if path.name.lower().endswith(".gz") else ""
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.partial{fmt}{gz}")
-    try:
-        with can.Logger(str(tmp)) as writer:
-            for msg in messages:
-                writer.on_message_received(msg)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, can.Logger(str(tmp)) as writer:
+        for msg in messages:
+            writer.on_message_received(msg)
     return path
 
 

@@ -1,0 +1,87 @@
+"""`dvc repro` of the collect stage on the tiny profile, in a temporary copy of the repository."""
+
+import hashlib
+import json
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+
+pytestmark = pytest.mark.slow
+
+
+def _sh(cmd, cwd, env):
+    res = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, f"{cmd} failed:\n{res.stdout}\n{res.stderr}"
+    return res.stdout + res.stderr
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    """A git repository holding a copy of this project's files, on the tiny profile."""
+    dst = tmp_path_factory.mktemp("e2e") / "proj"
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.split()
+    for f in files:
+        if (ROOT / f).is_file():
+            (dst / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / f, dst / f)
+    bindir = str(Path(sys.executable).parent)
+    env = {**os.environ, "PATH": bindir + os.pathsep + os.environ["PATH"], "PYTHONPATH": str(dst),
+           "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+    env.pop("REINVBC_HOME", None)
+    _sh(["git", "init", "-q"], dst, env)
+    _sh(["reinvbc", "params", "--profile", "tiny", "--write", "params.yaml"], dst, env)
+    _sh(["git", "add", "-A"], dst, env)
+    _sh(["git", "commit", "-qm", "tiny"], dst, env)
+    return dst, env
+
+
+def test_dvc_repro_collect_writes_logs_metrics_and_an_mlflow_run(project):
+    dst, env = project
+    _sh(["dvc", "repro", "collect"], dst, env)
+    camp = dst / "data" / "raw" / "tiny"
+    logs = sorted(camp.glob("*.blf"))
+    assert len(logs) == 2 * 2 * 2  # controllers x scenarios x runs
+    sheets = [json.loads(p.with_name(p.name + ".json").read_text()) for p in logs]
+    assert {s["split"] for s in sheets} == {"train", "val"}
+    for log, sheet in zip(logs, sheets, strict=True):
+        assert sheet["log_sha256"] == hashlib.sha256(log.read_bytes()).hexdigest()
+        assert sheet["v0_kmh"] == pytest.approx(40, abs=1.5)
+    metrics = json.loads((dst / "metrics" / "collect.json").read_text())
+    assert metrics["n_runs"] == 8 and metrics["n_frames"] > 8 * 1000
+    assert not list(camp.glob(".partial*"))
+
+    con = sqlite3.connect(dst / "mlflow.db")
+    (run_id, status), = con.execute("select run_uuid, status from runs").fetchall()
+    assert status == "FINISHED"
+    tags = dict(con.execute("select key, value from tags where run_uuid = ?", (run_id,)).fetchall())
+    params = dict(con.execute("select key, value from params where run_uuid = ?", (run_id,)).fetchall())
+    assert tags["stage"] == "collect" and len(tags["git_commit"]) >= 40
+    assert params["collect.campaign"] == "tiny" and params["collect.runs_per_cell"] == "2"
+    assert list((dst / "mlruns").rglob("run_sheets/*.json"))
+
+    # unchanged inputs: nothing reruns, outputs stay byte-identical
+    before = {p.name: p.read_bytes() for p in logs}
+    out = _sh(["dvc", "repro", "collect"], dst, env)
+    assert "didn't change" in out or "up to date" in out.lower()
+    assert {p.name: p.read_bytes() for p in sorted(camp.glob("*.blf"))} == before
+
+
+def test_same_params_give_the_same_logs(project, tmp_path):
+    dst, env = project
+    _sh(["reinvbc", "collect", "--out", str(tmp_path / "a"), "--metrics", str(tmp_path / "a.json")], dst,
+        {**env, "REINVBC_HOME": str(tmp_path)})
+    _sh(["reinvbc", "collect", "--out", str(tmp_path / "b"), "--metrics", str(tmp_path / "b.json")], dst,
+        {**env, "REINVBC_HOME": str(tmp_path)})
+    a = sorted((tmp_path / "a" / "tiny").iterdir())
+    b = sorted((tmp_path / "b" / "tiny").iterdir())
+    assert [p.name for p in a] == [p.name for p in b]
+    for pa, pb in zip(a, b, strict=True):
+        assert pa.read_bytes() == pb.read_bytes(), pa.name
