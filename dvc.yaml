@@ -15,3 +15,21 @@ stages:
     metrics:
       - metrics/collect.json:
           cache: false
+
+  decode:
+    cmd: >-
+      reinvbc decode data/raw/${collect.campaign} --out data/decoded --params params.yaml
+      --metrics metrics/decode.json
+    deps:
+      - pipeline/canbus
+      - pipeline/dataset.py
+      - pipeline/stages/decode.py
+      - data/dbc
+      - data/raw/${collect.campaign}
+    params:
+      - decode
+    outs:
+      - data/decoded
+    metrics:
+      - metrics/decode.json:
+          cache: false

@@ -18,3 +18,20 @@ collect:
   noise_scale: 1.0             # sensor noise multiplier
   fault_drop: 0.0              # bus faults per frame (for testing the decoder)
   fault_bad_checksum: 0.0
+decode:
+  signals: data/dbc/signals.yaml  # names the DBC; set `dbc:` to override
+  pre_roll_s: 0.5              # grid samples kept before brake onset (>= the model's h = 20 steps)
+  post_roll_s: 0.2             # kept after standstill
+  brake_on_n: 30.0             # brake onset: pedal force rises above (N)
+  brake_off_n: 15.0            # release: falls below (N)
+  v_eps_kmh: 1.0               # standstill
+  workers: 2                   # logs decoded in parallel
+  val_share: 0.1667            # validation share for logs without a run sheet (hash-assigned)
+  strict: false                # fail when any log is quarantined
+  limits:                      # quality gate: rates above these quarantine a log
+    max_checksum_error_rate: 0.02
+    max_counter_error_rate: 0.05
+    max_dlc_error_rate: 0.02
+    max_out_of_range_rate: 0.01
+    max_backwards_s: 0.001
+    max_gap_periods: 3

@@ -26,9 +26,10 @@ def main() -> None:
         specs = [make_episode(name, speed, seed=s) for s in range(a.seeds)]
         for c in CONTROLLERS:
             ms = run_episodes(specs, make_controller(c)).all_metrics()
-            mean = lambda f: np.mean([getattr(m, f) for m in ms])  # noqa: E731
-            print(f"| {name} | {speed:.0f} | {specs[0].ideal_distance_m():.1f} | {c} | {mean('distance_m'):.1f} | "
-                  f"{mean('stopping_efficiency'):.2f} | {mean('deviation_deg'):.2f} | {mean('lock_time_s'):.2f} |")
+            d, e, dev, lock = (np.mean([getattr(m, f) for m in ms]) for f in ("distance_m", "stopping_efficiency",
+                                                                            "deviation_deg", "lock_time_s"))
+            print(f"| {name} | {speed:.0f} | {specs[0].ideal_distance_m():.1f} | {c} | {d:.1f} | {e:.2f} | "
+                  f"{dev:.2f} | {lock:.2f} |")
 
 
 if __name__ == "__main__":

@@ -12,9 +12,11 @@ ReinVBC: learn an anti-lock braking controller from test-track CAN logs by offli
 
 Pipeline stages (run them all with `dvc repro`):
   collect     simulate the paper's 36-run campaign on the test car and write raw CAN logs
+  decode      raw CAN logs + DBC + signal map -> validated 50 Hz Parquet episodes, manifest, quality report
 
 Tools:
   simulate    one braking run in the simulator: metrics, and optionally a CAN log and a plot
+  report      braking report of one log: distance, deviation, lock-up, efficiency per stop, and a figure
   params      write params.yaml for a profile (default, tiny, paper)
 """
 
@@ -25,6 +27,61 @@ def _cmd_collect(a: argparse.Namespace) -> int:
     summary = collect.run(a.params, a.out, a.signals, a.metrics)
     print(json.dumps(summary["metrics"], indent=2))
     return 0
+
+
+def _decode_cfg(a: argparse.Namespace):
+    import dataclasses
+
+    from pipeline.config import DecodeConfig, decode_config, load_params
+
+    cfg = decode_config(load_params(a.params)) if a.params else DecodeConfig()
+    over = {k: v for k, v in (("signals", a.signals), ("dbc", a.dbc), ("workers", a.workers)) if v is not None}
+    if getattr(a, "strict", False):
+        over["strict"] = True
+    return dataclasses.replace(cfg, **over)
+
+
+def _cmd_decode(a: argparse.Namespace) -> int:
+    from pipeline.stages import decode
+
+    cfg = _decode_cfg(a)
+    result = decode.run(a.inputs, cfg, a.out, a.metrics, track=not a.no_track)
+    c = result.counts()
+    print(f"{c['logs']} logs: {c['accepted']} accepted, {c['warnings']} with warnings, {c['quarantined']} "
+          f"quarantined -> {c['episodes']} episodes in {a.out} (report: {a.out}/quality.md)")
+    for r in result.reports:
+        if r["status"] == "quarantined":
+            print(f"  quarantined {r['path']}: {'; '.join(r['reasons'])}")
+    return 0
+
+
+def _cmd_report(a: argparse.Namespace) -> int:
+    from pipeline.canbus.build import _context
+    from pipeline.canbus.report import braking_report
+    from pipeline.sim.vehicle import VehicleParams
+
+    cfg = _decode_cfg(a)
+    db, smap, _, _ = _context(cfg.dbc, cfg.signals)
+    car = VehicleParams()
+    rep = braking_report(a.log, db, smap, a.steering_ratio or car.steering_ratio, a.wheelbase or car.wheelbase_m,
+                         a.mu, a.plot, cfg.params)
+    if a.json:
+        print(json.dumps(rep, indent=2, default=float))
+        return 0 if rep["quality"]["status"] != "quarantined" else 1
+    q = rep["quality"]
+    print(f"{rep['log']}: {q['status']}" + "".join(f"\n  ! {x}" for x in q["reasons"] + q["warnings"]))
+    for ap in rep["applications"]:
+        locks = ", ".join(f"{w}={t:.2f}s" for w, t in zip(("fl", "fr", "rl", "rr"), ap["lock_time_per_wheel_s"],
+                                                          strict=True))
+        eff = ap["stopping_efficiency"]
+        print(f"stop {ap['index']}: v0 {ap['v0_kmh']:.1f} km/h, distance {ap['distance_m']:.2f} m in "
+              f"{ap['stop_time_s']:.2f} s, deviation {ap['deviation_deg']:.2f} deg "
+              f"(lateral {ap['lateral_offset_m']:.2f} m), lock-up {'YES' if ap['lockup'] else 'no'} ({locks})"
+              + (f", efficiency {eff:.2f}" if eff == eff else "")
+              + (f"  -> {ap['plot']}" if "plot" in ap else ""))
+    if rep["partial_applications"]:
+        print(f"{rep['partial_applications']} brake application(s) without standstill skipped")
+    return 0 if q["status"] != "quarantined" else 1
 
 
 def _cmd_simulate(a: argparse.Namespace) -> int:
@@ -84,6 +141,13 @@ def _cmd_params(a: argparse.Namespace) -> int:
     return 0
 
 
+def _decode_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--signals", help="signal map YAML (default: data/dbc/signals.yaml or params)")
+    p.add_argument("--dbc", help="DBC file (default: the one the signal map names)")
+    p.add_argument("--params", help="take decode settings from this params.yaml")
+    p.add_argument("--workers", type=int, help="logs decoded in parallel (default: 2)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from pipeline.sim.campaign import TRACKS
     from pipeline.sim.controllers import CONTROLLERS
@@ -102,6 +166,33 @@ def build_parser() -> argparse.ArgumentParser:
                    help="signal map; names the DBC (default: %(default)s)")
     c.add_argument("--metrics", default="metrics/collect.json", help="DVC metrics file (default: %(default)s)")
     c.set_defaults(func=_cmd_collect)
+
+    d = sub.add_parser("decode", help="decode raw CAN logs into the Parquet dataset (DVC stage)",
+                       description="Decode every log given (files or folders, recursively; .blf .asc .log .trc .csv "
+                                   ".mf4, optionally .gz) through the DBC and signal map onto the 50 Hz grid of the "
+                                   "data contract. Writes OUT/episodes/*.parquet, OUT/manifest.parquet and a quality "
+                                   "report (OUT/quality.json, OUT/quality.md). Quarantined logs produce no Parquet; "
+                                   "the run fails only when no log is usable (or any is quarantined, with --strict).")
+    d.add_argument("inputs", nargs="+", help="log files or folders")
+    d.add_argument("--out", required=True, help="dataset folder (replaced atomically)")
+    _decode_options(d)
+    d.add_argument("--strict", action="store_true", help="fail if any log is quarantined")
+    d.add_argument("--metrics", help="also write the summary counts here (DVC metrics)")
+    d.add_argument("--no-track", action="store_true", help="do not log an MLflow run")
+    d.set_defaults(func=_cmd_decode)
+
+    r = sub.add_parser("report", help="braking report of one log",
+                       description="Decode one log and print, per brake application to standstill: braking "
+                                   "distance, deviation, lock-up per wheel, stopping efficiency (with --mu or a run "
+                                   "sheet); --plot writes the paper-style speed curves.")
+    r.add_argument("log", help="a CAN log")
+    _decode_options(r)
+    r.add_argument("--mu", type=float, help="peak friction of the surface, for stopping efficiency")
+    r.add_argument("--steering-ratio", type=float, help="N_s (default: the test car's)")
+    r.add_argument("--wheelbase", type=float, help="m (default: the test car's)")
+    r.add_argument("--plot", type=Path, help="PNG path (one per stop: NAME_<i>.png when several)")
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=_cmd_report)
 
     s = sub.add_parser("simulate", help="one braking run in the simulator",
                        description="Simulate one emergency stop and print its braking metrics (distance, "

@@ -13,6 +13,8 @@ from typing import Any
 
 import yaml
 
+from pipeline.canbus.decode import DecodeParams
+from pipeline.canbus.quality import QualityLimits
 from pipeline.sim.campaign import CampaignParams
 from pipeline.sim.controllers import CONTROLLERS
 from pipeline.sim.scenarios import CATALOGUE
@@ -88,4 +90,35 @@ def collect_config(params: dict) -> CollectConfig:
     cfg = CollectConfig(camp, **outer)
     if cfg.log_format not in ("blf", "asc", "log", "trc", "csv"):
         raise ValueError(f"params collect.log_format: {cfg.log_format!r} is not a writable log format")
+    return cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class DecodeConfig:
+    """The ``decode`` stage: which DBC and map, segmentation and gate settings, parallelism."""
+
+    signals: str = "data/dbc/signals.yaml"
+    dbc: str | None = None  #: default: the DBC the signal map names
+    params: DecodeParams = dataclasses.field(default_factory=DecodeParams)
+    workers: int = 2
+    val_share: float = 1 / 6  #: validation share for logs without a run sheet
+    strict: bool = False
+
+    def as_params(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["params"] = dataclasses.asdict(self.params)
+        return d
+
+
+def decode_config(params: dict) -> DecodeConfig:
+    """Validated ``decode`` section."""
+    sec = dict(params.get("decode") or {})
+    limits = _build(QualityLimits, sec.pop("limits", {}) or {}, "params decode.limits")
+    seg_keys = {f.name for f in dataclasses.fields(DecodeParams)} - {"limits"}
+    seg = {k: sec.pop(k) for k in list(sec) if k in seg_keys}
+    prm = _build(DecodeParams, seg, "params decode")
+    prm = dataclasses.replace(prm, limits=limits)
+    cfg = _build(DecodeConfig, {**sec, "params": prm}, "params decode")
+    if cfg.workers < 1:
+        raise ValueError("params decode.workers must be >= 1")
     return cfg

@@ -60,6 +60,16 @@ WHEEL_SPEED_CHANNELS: tuple[str, ...] = tuple(f"w_{w}" for w in WHEELS)
 PRESSURE_CHANNELS: tuple[str, ...] = tuple(f"p_{w}" for w in WHEELS)
 UNITS: dict[str, str] = {c: u for c, (u, _) in {**CHANNELS, **CONTROL_CHANNELS}.items()} | {"t": "s"}
 
+PHYSICAL_RANGE: dict[str, tuple[float, float]] = {
+    "v": (0.0, 300.0), **{c: (0.0, 300.0) for c in WHEEL_SPEED_CHANNELS},
+    "ax": (-50.0, 50.0), "ay": (-50.0, 50.0), "az": (-50.0, 50.0),
+    "pitch_rate": (-10.0, 10.0), "roll_rate": (-10.0, 10.0), "yaw_rate": (-10.0, 10.0),
+    **{c: (0.0, 30.0) for c in PRESSURE_CHANNELS},
+    "f_brake": (0.0, 2000.0), "f_acc": (0.0, 2000.0), "steer": (-20.0, 20.0),
+    **{c: (0.0, 3.0) for c in ACTION_CHANNELS},
+}
+"""Plausible values per channel (contract units); decoded samples outside are treated as invalid."""
+
 SCENARIOS: tuple[str, ...] = (
     "high_adhesion_straight",
     "low_adhesion_straight",

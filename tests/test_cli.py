@@ -41,3 +41,36 @@ def test_console_script_is_installed():
     out = subprocess.run([sys.executable, "-m", "pipeline.cli", "simulate", "--help"], capture_output=True,
                          text=True, check=True).stdout
     assert "--controller" in out
+
+
+def test_decode_quarantines_bad_logs_and_fails_only_when_nothing_is_usable(tmp_path, capsys):
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    assert main(["simulate", "--scenario", "high_adhesion_straight", "--speed", "30", "--log",
+                 str(raw / "good.blf")]) == 0
+    (raw / "junk.asc").write_text("not a log\n")
+    capsys.readouterr()
+    out = tmp_path / "decoded"
+    assert main(["decode", str(raw), "--out", str(out), "--no-track"]) == 0
+    text = capsys.readouterr().out
+    assert "2 logs: 1 accepted" in text and "quarantined raw/junk.asc: no data frames in the log" in text
+    manifest_before = (out / "manifest.parquet").read_bytes()
+    # --strict fails and leaves the previous dataset untouched
+    assert main(["decode", str(raw), "--out", str(out), "--no-track", "--strict"]) == 2
+    assert "--strict" in capsys.readouterr().err
+    assert (out / "manifest.parquet").read_bytes() == manifest_before
+    assert main(["decode", str(raw / "junk.asc"), "--out", str(tmp_path / "none"), "--no-track"]) == 2
+    assert "no usable log" in capsys.readouterr().err
+    assert not (tmp_path / "none").exists()
+
+
+def test_report_prints_each_stop_and_draws_it(tmp_path, capsys):
+    log = tmp_path / "stop.log"
+    assert main(["simulate", "--scenario", "split_friction_straight", "--speed", "40", "--controller", "no_control",
+                 "--log", str(log)]) == 0
+    capsys.readouterr()
+    assert main(["report", str(log), "--plot", str(tmp_path / "stop.png"), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    (stop,) = rep["applications"]
+    assert stop["lockup"] and stop["deviation_deg"] > 10 and 0.5 < stop["stopping_efficiency"] < 1.0
+    assert (tmp_path / "stop.png").read_bytes()[:4] == b"\x89PNG"

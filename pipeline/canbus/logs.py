@@ -8,13 +8,14 @@ partial log) and a clear error for unsupported formats.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
+from datetime import datetime, timezone
 from pathlib import Path
 
 import can
 
 from pipeline.fileio import atomic_path
 
-WRITE_FORMATS = (".blf", ".asc", ".log", ".trc", ".csv")
+WRITE_FORMATS = (".blf", ".asc", ".log", ".trc", ".csv", ".mf4")
 READ_FORMATS = (".blf", ".asc", ".log", ".trc", ".csv", ".mf4")
 
 
@@ -32,10 +33,26 @@ def write_log(path: str | Path, messages: Iterable[can.Message]) -> Path:
     fmt = log_format(path)
     if fmt not in WRITE_FORMATS:
         raise ValueError(f"cannot write CAN log format {fmt or path.name!r}; supported: {', '.join(WRITE_FORMATS)}")
-    with atomic_path(path) as tmp, can.Logger(str(tmp)) as writer:
-        for msg in messages:
-            writer.on_message_received(msg)
+    with atomic_path(path) as tmp:
+        first = None
+        with can.Logger(str(tmp)) as writer:
+            for msg in messages:
+                first = msg.timestamp if first is None else first
+                writer.on_message_received(msg)
+        if fmt == ".asc" and not path.name.lower().endswith(".gz"):
+            _asc_date_from_data(tmp, first)
     return path
+
+
+def _asc_date_from_data(path: Path, first: float | None) -> None:
+    """python-can dates an ASC header with the wall clock; date it by its first frame instead, so the same
+    frames always give the same file."""
+    text = path.read_text()
+    if first is None or not text.startswith("date "):
+        return
+    stamp = datetime.fromtimestamp(first, tz=timezone.utc)
+    header = stamp.strftime("%a %b %d %H:%M:%S.") + f"{stamp.microsecond // 1000:03d} {stamp.year}"
+    path.write_text(f"date {header}" + text[text.index("\n"):])
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:

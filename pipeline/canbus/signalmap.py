@@ -7,7 +7,8 @@ A YAML file (``data/dbc/signals.yaml`` for our test car) with ``dbc``, ``vehicle
                sign: {signal: ESP_VZ_Gierrate, negative_when: 1}, factor: 1.0, offset: 0.0}
 
 ``unit`` is the signal's unit as the DBC scales it (any unit of the same quantity as the channel; see
-``UNIT_TO_CONTRACT``); ``sign`` (optional) takes the sign from another signal of the same message;
+``UNIT_TO_CONTRACT``; ``as_is`` for a proxy that ``factor``/``offset`` convert); ``sign`` (optional) takes the
+sign from another signal of the same message;
 ``factor``/``offset`` (optional) apply after the unit conversion: ``channel = sign * (value * k_unit) * factor +
 offset``. ``integrity`` names per message the rolling-counter and checksum signals and the algorithm.
 """
@@ -17,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import yaml
 from cantools.database.can import Database
 
@@ -34,6 +36,10 @@ UNIT_TO_CONTRACT: dict[tuple[str, str], float] = {
     ("kN", "N"): 1000.0,
 }
 INTEGRITY_ALGORITHMS = ("crc8_j1850",)
+AS_IS = "as_is"
+"""Unit of a proxy signal: no conversion, ``factor``/``offset`` alone make the channel (e.g. pedal force from
+master-cylinder pressure on a car that does not log the pedal)."""
+SEGMENTATION_CHANNELS = ("v", "f_brake")
 
 
 @dataclass(frozen=True)
@@ -53,16 +59,18 @@ class ChannelSource:
     def scale(self) -> float:
         """Multiplier from the signal's physical value to the channel's unit, factor included."""
         target = UNITS[self.channel]
-        k = 1.0 if self.unit == target else UNIT_TO_CONTRACT.get((self.unit, target))
+        k = 1.0 if self.unit in (target, AS_IS) else UNIT_TO_CONTRACT.get((self.unit, target))
         if k is None:
             raise ValueError(f"channel {self.channel}: no conversion from {self.unit!r} to {target!r}; known: "
                              f"{sorted(u for u, t in UNIT_TO_CONTRACT if t == target)}")
         return k * self.factor
 
-    def to_channel(self, value: float, sign_value: int | None = None) -> float:
-        """Channel value (contract unit) from the signal's physical value (and the sign signal's raw value)."""
-        neg = sign_value is not None and int(sign_value) == self.sign_negative_when
-        return (-1.0 if neg else 1.0) * value * self.scale + self.offset
+    def to_channel(self, value: float | np.ndarray, sign_value: float | np.ndarray | None = None) -> np.ndarray:
+        """Channel values (contract unit) from the signal's physical values (and the sign signal's values)."""
+        v = np.asarray(value, dtype=np.float64) * self.scale
+        if sign_value is not None:
+            v = np.where(np.asarray(sign_value) == self.sign_negative_when, -v, v)
+        return v + self.offset
 
     def from_channel(self, x: float) -> tuple[float, int | None]:
         """Signal physical value (and sign signal value, if any) that encodes channel value ``x``."""
@@ -105,7 +113,8 @@ class SignalMap:
 
     def validate(self, db: Database) -> None:
         """Check that every named message and signal exists in ``db``; raise one error listing all problems."""
-        problems = []
+        problems = [f"channel {c!r} must be mapped: brake applications are found with v and f_brake"
+                    for c in SEGMENTATION_CHANNELS if c not in self.channels]
         for src in self.channels.values():
             sigs = [src.signal] + ([src.sign_signal] if src.sign_signal else [])
             try:

@@ -85,3 +85,30 @@ def test_same_params_give_the_same_logs(project, tmp_path):
     assert [p.name for p in a] == [p.name for p in b]
     for pa, pb in zip(a, b, strict=True):
         assert pa.read_bytes() == pb.read_bytes(), pa.name
+
+
+def test_dvc_repro_decode_builds_the_dataset_and_tracks_it(project):
+    dst, env = project
+    _sh(["dvc", "repro", "decode"], dst, env)
+    import pandas as pd
+
+    out = dst / "data" / "decoded"
+    manifest = pd.read_parquet(out / "manifest.parquet")
+    assert len(manifest) == 8 and set(manifest["split"]) == {"train", "val"}
+    assert list(manifest.columns[:13]) == ["episode_id", "source_file", "source_sha256", "vehicle", "scenario",
+                                           "surface", "v0_kmh", "controller", "seed", "split", "campaign",
+                                           "n_samples", "quality_flags"]
+    assert all((out / p).is_file() for p in manifest["path"])
+    metrics = json.loads((dst / "metrics" / "decode.json").read_text())
+    assert metrics == {**metrics, "logs": 8, "accepted": 8, "quarantined": 0, "episodes": 8}
+    assert "8 logs: 8 accepted" in (out / "quality.md").read_text()
+
+    con = sqlite3.connect(dst / "mlflow.db")
+    runs = dict(con.execute("select name, run_uuid from runs").fetchall())
+    assert set(runs) == {"collect", "decode"}
+    (name, digest), = con.execute("select name, digest from datasets").fetchall()
+    tags = dict(con.execute("select key, value from tags where run_uuid = ?", (runs["decode"],)).fetchall())
+    assert name == "reinvbc-decoded" and tags["dataset_digest"].startswith(digest)
+    metrics = dict(con.execute("select key, value from metrics where run_uuid = ?", (runs["decode"],)).fetchall())
+    assert metrics["quality.episodes"] == 8
+    assert "up to date" in _sh(["dvc", "status"], dst, env).lower()

@@ -1,0 +1,140 @@
+"""Decode many logs into one dataset folder, in parallel across cores, with one quality report.
+
+``build_dataset`` writes ``<out>/episodes/*.parquet``, ``<out>/manifest.parquet``, ``<out>/quality.json`` and
+``<out>/quality.md`` into a temporary folder that replaces ``out`` only when everything succeeded.
+"""
+
+from __future__ import annotations
+
+import functools
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from tqdm import tqdm
+
+from pipeline.canbus.corpus import deterministic_split, run_sheet_of
+from pipeline.canbus.dbc import file_sha256, load_dbc
+from pipeline.canbus.decode import DecodeParams, decode_log, episode_meta
+from pipeline.canbus.quality import ACCEPTED, QUARANTINED, WARNINGS
+from pipeline.canbus.signalmap import load_signal_map
+from pipeline.dataset import EPISODES_DIR, MANIFEST, dataset_digest, write_episode, write_manifest
+from pipeline.fileio import atomic_dir, write_json, write_text
+
+
+@dataclass
+class BuildResult:
+    """What a decode run produced."""
+
+    manifest: pd.DataFrame
+    reports: list[dict[str, Any]]
+    digest: str
+
+    def counts(self) -> dict[str, int]:
+        st = [r["status"] for r in self.reports]
+        return {"logs": len(st), "accepted": st.count(ACCEPTED), "warnings": st.count(WARNINGS),
+                "quarantined": st.count(QUARANTINED), "episodes": len(self.manifest),
+                "frames": sum(r["counts"].get("frames", 0) for r in self.reports)}
+
+
+@functools.lru_cache(maxsize=4)
+def _context(dbc: str | None, signals: str):
+    smap = load_signal_map(signals)
+    db = load_dbc(dbc or smap.dbc_path)
+    smap.validate(db)
+    return db, smap, file_sha256(dbc or smap.dbc_path), file_sha256(signals)
+
+
+def _decode_one(log: Path, out: Path, dbc: str | None, signals: str, prm: DecodeParams, val_share: float,
+                root: Path | None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    db, smap, dbc_sha, map_sha = _context(dbc, signals)
+    res = decode_log(log, db, smap, prm)
+    report = res.report.as_dict()
+    report["path"] = _rel(log, root)
+    if res.report.status == QUARANTINED:
+        return [], report
+    sha = file_sha256(log)
+    sheet = run_sheet_of(log) or {}
+    campaign = sheet.get("campaign", log.parent.name)
+    rows = []
+    for j, (_, df) in enumerate(res.episodes):
+        eid = f"{campaign}.{log.name.split('.')[0]}.{j}"
+        meta = episode_meta(res, j)
+        row = {
+            "episode_id": eid, "source_file": _rel(log, root), "source_sha256": sha,
+            "vehicle": sheet.get("vehicle", smap.vehicle), "scenario": sheet.get("scenario", "unknown"),
+            "surface": sheet.get("surface", "unknown"), "v0_kmh": float(df["v"].iloc[round(meta["onset_s"] / 0.02)]),
+            "controller": sheet.get("controller", "unknown"), "seed": int(sheet.get("seed", -1)),
+            "split": sheet.get("split") or deterministic_split(sha, j, val_share), "campaign": campaign,
+            "n_samples": meta["n_samples"], "quality_flags": ";".join(report["warnings"]),
+            "path": f"{EPISODES_DIR}/{eid}.parquet", "t0_epoch": meta["t0_epoch"], "onset_s": meta["onset_s"],
+            "stop_s": meta["stop_s"], "dbc_sha256": dbc_sha, "signal_map_sha256": map_sha,
+        }
+        row["file_sha256"] = write_episode(out / row["path"], df, {"episode": row, "grid_dt_s": 0.02,
+                                                                   "resampling": "causal zero-order hold"})
+        rows.append(row)
+    return rows, report
+
+
+def _rel(p: Path, root: Path | None) -> str:
+    try:
+        return str(p.resolve().relative_to(root.resolve())) if root else str(p)
+    except ValueError:
+        return str(p)
+
+
+def build_dataset(logs: list[Path], out: str | Path, signals: str | Path, dbc: str | Path | None = None,
+                  prm: DecodeParams | None = None, workers: int = 1, val_share: float = 1 / 6,
+                  strict: bool = False, root: Path | None = None, progress: bool = True) -> BuildResult:
+    """Decode ``logs`` into ``out``. Fails (``ValueError``) when no log is usable, or with ``strict`` when any
+    log is quarantined; the old ``out`` is then left as it was."""
+    if not logs:
+        raise ValueError("no CAN logs to decode")
+    prm = prm or DecodeParams()
+    _context(str(dbc) if dbc else None, str(signals))  # validate the DBC and map before starting workers
+    with atomic_dir(out) as tmp:
+        (tmp / EPISODES_DIR).mkdir()
+        job = functools.partial(_decode_one, out=tmp, dbc=str(dbc) if dbc else None, signals=str(signals),
+                                prm=prm, val_share=val_share, root=root)
+        bar = tqdm(total=len(logs), desc="decode", unit="log", disable=not progress)
+        if workers > 1 and len(logs) > 1:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                results = []
+                for r in pool.map(job, logs, chunksize=max(1, len(logs) // (4 * workers))):
+                    results.append(r)
+                    bar.update()
+        else:
+            results = []
+            for log in logs:
+                results.append(job(log))
+                bar.update()
+        bar.close()
+        rows = [row for rs, _ in results for row in rs]
+        reports = [rep for _, rep in results]
+        manifest = write_manifest(tmp / MANIFEST, rows)
+        result = BuildResult(manifest, reports, dataset_digest(manifest) if len(manifest) else "")
+        write_json(tmp / "quality.json", {"summary": result.counts(), "digest": result.digest, "logs": reports})
+        write_text(tmp / "quality.md", quality_markdown(result))
+        usable = [r for r in reports if r["status"] != QUARANTINED]
+        if not usable:
+            raise ValueError("no usable log: every log was quarantined (see the reasons above)\n"
+                             + "\n".join(f"  {r['path']}: {'; '.join(r['reasons'])}" for r in reports))
+        if strict and len(usable) < len(reports):
+            raise ValueError("--strict: quarantined logs\n" + "\n".join(
+                f"  {r['path']}: {'; '.join(r['reasons'])}" for r in reports if r["status"] == QUARANTINED))
+    return result
+
+
+def quality_markdown(result: BuildResult) -> str:
+    """The quality report as a readable table."""
+    c = result.counts()
+    lines = [f"# Decode quality report\n\n{c['logs']} logs: {c['accepted']} accepted, {c['warnings']} accepted "
+             f"with warnings, {c['quarantined']} quarantined; {c['episodes']} episodes from {c['frames']} frames.\n",
+             "| log | status | frames | episodes | reasons / warnings |", "|---|---|---|---|---|"]
+    for r in result.reports:
+        notes = "; ".join(r["reasons"] + r["warnings"]).replace("|", "/") or "-"
+        lines.append(f"| {r['path']} | {r['status']} | {r['counts'].get('frames', 0)} | "
+                     f"{r['counts'].get('episodes', 0)} | {notes} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,166 @@
+"""Read a CAN log into frame arrays: one pass through python-can's reader, then numpy.
+
+Error and remote frames are skipped and counted; CAN FD and extended-ID frames are kept (an extended ID is
+stored with bit 31 set so it never collides with an 11-bit one). A read that stops early — a reader error, a
+BLF whose header promises more bytes or objects than the file holds — is recorded with the frame position, so
+the quality gate can report truncation instead of silently using half a log.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.canbus.logs import log_format, read_log
+
+EXT_FLAG = 1 << 31
+
+
+@dataclass
+class Frames:
+    """Data frames of one log, time-ordered as read. ``key`` = arbitration ID | EXT_FLAG for 29-bit IDs."""
+
+    t: np.ndarray  #: float64 (N,) s
+    key: np.ndarray  #: uint32 (N,)
+    length: np.ndarray  #: uint8 (N,) payload bytes
+    data: np.ndarray  #: uint8 (N, W), zero-padded to the longest payload
+    is_fd: np.ndarray  #: bool (N,)
+
+
+@dataclass
+class ReadReport:
+    """What the reader saw besides data frames, and whether it reached the end."""
+
+    n_error_frames: int = 0
+    n_remote_frames: int = 0
+    n_fd_frames: int = 0
+    n_extended: int = 0
+    error: str | None = None  #: why reading stopped early
+    frames_read: int = 0
+    byte_position: int | None = None  #: where reading stopped, when the reader can tell
+    file_size: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def truncated(self) -> bool:
+        return self.error is not None
+
+
+def read_frames(path: str | Path, fast: bool = True) -> tuple[Frames, ReadReport]:
+    """All data frames of a log (any format python-can reads, ``.gz`` included) and the read report.
+
+    Plain BLF files take the compiled reader (``blf_fast``) unless ``fast`` is False; everything else, and BLF
+    objects the fast reader does not know, go through python-can's reader."""
+    path = Path(path)
+    rep = ReadReport(file_size=path.stat().st_size)
+    if fast and log_format(path) == ".blf" and not path.name.lower().endswith(".gz"):
+        frames = _read_blf_fast(path, rep)
+        if frames is not None:
+            rep.frames_read = len(frames.t)
+            _check_blf_header(path, rep)
+            rep.n_fd_frames = int(frames.is_fd.sum())
+            rep.n_extended = int((frames.key & np.uint32(EXT_FLAG) != 0).sum())
+            return frames, rep
+    ts: list[float] = []
+    keys: list[int] = []
+    datas: list[bytes] = []
+    fd: list[bool] = []
+    add_t, add_k, add_d, add_fd = ts.append, keys.append, datas.append, fd.append  # the hot loop: no lookups
+    try:
+        for m in read_log(path):
+            if m.is_error_frame or m.is_remote_frame:
+                if m.is_error_frame:
+                    rep.n_error_frames += 1
+                else:
+                    rep.n_remote_frames += 1
+                continue
+            add_t(m.timestamp)
+            add_k(m.arbitration_id | EXT_FLAG if m.is_extended_id else m.arbitration_id)
+            add_d(m.data)
+            add_fd(m.is_fd)
+    except (ValueError, FileNotFoundError) as exc:
+        if not ts and "cannot read CAN log format" in str(exc):
+            raise
+        rep.error = f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # readers raise many types on garbage: struct.error, zlib.error, IndexError, ...
+        rep.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    rep.frames_read = len(ts)
+    _check_blf_header(path, rep)
+    _check_asc_end(path, rep)
+    frames = _to_arrays(ts, keys, datas, fd)
+    rep.n_fd_frames = int(frames.is_fd.sum())
+    rep.n_extended = int((frames.key & np.uint32(EXT_FLAG) != 0).sum())
+    return frames, rep
+
+
+def _read_blf_fast(path: Path, rep: ReadReport) -> Frames | None:
+    from pipeline.canbus.blf_fast import read_blf_arrays
+
+    try:
+        out = read_blf_arrays(path)
+    except Exception as exc:  # unreadable header: report like the python-can path does
+        rep.error = f"{type(exc).__name__}: {exc}"
+        return Frames(np.zeros(0), np.zeros(0, np.uint32), np.zeros(0, np.uint8), np.zeros((0, 8), np.uint8),
+                      np.zeros(0, bool))
+    if out is None:
+        return None
+    t, key, length, data, is_fd, rep.n_error_frames, rep.n_remote_frames, rep.error = out
+    return Frames(t, key, length, data, is_fd)
+
+
+def _check_blf_header(path: Path, rep: ReadReport) -> None:
+    """BLF files state their size and object count; python-can stops quietly at a cut, so compare."""
+    if log_format(path) != ".blf" or path.name.endswith(".gz"):
+        return
+    import can
+
+    try:
+        with can.BLFReader(str(path)) as r:
+            declared_size, declared_objects = r.file_size, r.object_count
+    except Exception as exc:
+        rep.error = rep.error or f"unreadable BLF header: {exc}"
+        rep.byte_position = 0
+        return
+    n_seen = rep.frames_read + rep.n_error_frames + rep.n_remote_frames
+    if declared_size and declared_size > rep.file_size:
+        rep.error = rep.error or f"truncated: header declares {declared_size} bytes, file has {rep.file_size}"
+        rep.byte_position = rep.file_size
+    elif declared_objects and n_seen < declared_objects:
+        rep.error = rep.error or f"truncated: header declares {declared_objects} objects, read {n_seen}"
+    if declared_size and declared_size < rep.file_size:
+        rep.notes.append(f"{rep.file_size - declared_size} trailing bytes after the declared end")
+
+
+def _check_asc_end(path: Path, rep: ReadReport) -> None:
+    """An ASC log ends with ``End TriggerBlock``; without it the file was cut (python-can skips a cut line)."""
+    if log_format(path) != ".asc" or path.name.endswith(".gz") or rep.error or not rep.frames_read:
+        return
+    with open(path, "rb") as f:
+        f.seek(max(rep.file_size - 256, 0))
+        tail = f.read()
+    if b"End TriggerBlock" not in tail:
+        rep.error = "truncated: no End TriggerBlock at the end of the ASC file"
+        rep.byte_position = rep.file_size
+
+
+def _to_arrays(ts: list[float], keys: list[int], datas: list[bytes], fd: list[bool]) -> Frames:
+    n = len(ts)
+    length = np.fromiter(map(len, datas), dtype=np.uint8, count=n)
+    width = int(length.max()) if n else 8
+    data = np.zeros((n, max(width, 8)), dtype=np.uint8)
+    for ln in np.unique(length):
+        idx = np.flatnonzero(length == ln)
+        if ln == 0:
+            continue
+        chunk = b"".join(datas[i] for i in idx) if len(idx) < n else b"".join(datas)
+        data[idx, :ln] = np.frombuffer(chunk, dtype=np.uint8).reshape(len(idx), ln)
+    return Frames(np.asarray(ts, dtype=np.float64), np.asarray(keys, dtype=np.uint32), length, data,
+                  np.asarray(fd, dtype=bool))
+
+
+def n_cpus() -> int:
+    """Cores available to this process."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

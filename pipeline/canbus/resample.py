@@ -1,0 +1,82 @@
+"""Causal resampling onto the 50 Hz grid, and segmentation into brake applications.
+
+Policy (the controller sees only the past):
+
+- an observation channel's value at grid time ``t_k`` is its latest valid sample at or before ``t_k``
+  (zero-order hold, never interpolated from the future);
+- a control channel's value at ``t_k`` is the command in effect during ``[t_k, t_k + dt)``: the latest command
+  frame sent before ``t_k + dt`` — the decision taken with the observation at ``t_k`` (the HCU keeps executing
+  the last command it received);
+- gaps: a held value expires after 3 periods of its message; past that the grid holds NaN and an episode that
+  contains NaN is dropped with the reason recorded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+GRID_DT = 0.02
+MAX_HOLD_PERIODS = 3
+
+
+def grid(t_start: float, t_end: float, dt: float = GRID_DT) -> np.ndarray:
+    """Grid times (s) from ``t_start`` up to ``t_end`` inclusive."""
+    n = int(np.floor((t_end - t_start) / dt + 1e-9)) + 1
+    return t_start + dt * np.arange(max(n, 0))
+
+
+def hold(ts: np.ndarray, values: np.ndarray, at: np.ndarray, max_age: float, before: bool = False) -> np.ndarray:
+    """Latest sample at or before each time in ``at`` (strictly before when ``before``); NaN when none is
+    younger than ``max_age``. ``ts`` ascending."""
+    idx = np.searchsorted(ts, at, side="left" if before else "right") - 1
+    ok = idx >= 0
+    out = np.full(len(at), np.nan)
+    j = idx[ok]
+    fresh = (at[ok] - ts[j]) <= max_age + 1e-9
+    vals = np.where(fresh, values[j], np.nan)
+    out[ok] = vals
+    return out
+
+
+@dataclass(frozen=True)
+class Application:
+    """One brake application on the grid (indices): episode rows are ``start:end``."""
+
+    start: int
+    onset: int
+    stop: int
+    end: int
+
+
+def brake_applications(f_brake: np.ndarray, v: np.ndarray, *, on_n: float = 30.0, off_n: float = 15.0,
+                       v_eps_kmh: float = 1.0, pre_roll: int = 25, post_roll: int = 10) -> tuple[list[Application],
+                                                                                                int]:
+    """Brake applications that end at standstill, each with up to ``pre_roll`` samples before onset and
+    ``post_roll`` after the stop; returns them and the number of applications that did not reach standstill.
+
+    Onset: ``f_brake`` rises above ``on_n`` (N); release: it falls below ``off_n``; stop: the first sample after
+    onset with ``v < v_eps_kmh`` while still braking.
+    """
+    fb = np.nan_to_num(f_brake, nan=0.0)
+    apps, partial = [], 0
+    k, n, prev_end = 0, len(fb), 0
+    while k < n:
+        on = np.flatnonzero(fb[k:] > on_n)
+        if not on.size:
+            break
+        onset = k + int(on[0])
+        off = np.flatnonzero(fb[onset:] < off_n)
+        release = onset + int(off[0]) if off.size else n
+        still = np.flatnonzero(np.nan_to_num(v[onset:release], nan=np.inf) < v_eps_kmh)
+        if still.size:
+            stop = onset + int(still[0])
+            start = max(onset - pre_roll, prev_end)
+            end = min(stop + post_roll + 1, n)
+            apps.append(Application(start, onset, stop, end))
+            prev_end = end
+        else:
+            partial += 1
+        k = release + 1
+    return apps, partial

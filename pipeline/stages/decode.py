@@ -1,0 +1,46 @@
+"""Stage ``decode``: raw CAN logs → validated 50 Hz Parquet dataset with manifest and quality report.
+
+Outputs ``data/decoded/`` and ``metrics/decode.json``; one MLflow run with the parameters, per-log quality
+counts, the dataset digest, the quality report and the manifest as an MLflow dataset.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mlflow
+
+from pipeline import tracking
+from pipeline.canbus.build import BuildResult, build_dataset
+from pipeline.canbus.corpus import find_logs
+from pipeline.config import DecodeConfig
+from pipeline.dataset import MANIFEST
+from pipeline.fileio import write_json
+
+
+def run(inputs: list[str | Path], cfg: DecodeConfig, out: str | Path, metrics_path: str | Path | None = None,
+        track: bool = True, params_logged: dict | None = None) -> BuildResult:
+    """Decode every log under ``inputs`` into ``out``; returns the build result."""
+    logs = find_logs(inputs)
+    root = Path(inputs[0]).parent if len(inputs) == 1 and Path(inputs[0]).is_dir() else None
+    result = build_dataset(logs, out, cfg.signals, cfg.dbc, cfg.params, workers=cfg.workers,
+                           val_share=cfg.val_share, strict=cfg.strict, root=root)
+    counts = result.counts()
+    if metrics_path:
+        write_json(metrics_path, counts)
+    if track:
+        with tracking.stage_run("decode", params_logged or {"decode": cfg.as_params()},
+                                tags={"dataset_digest": result.digest}):
+            mlflow.log_metrics({f"quality.{k}": v for k, v in counts.items()})
+            for r in result.reports:
+                stem = r["path"].replace("/", "_").replace(".", "_")
+                mlflow.log_metric(f"log.{stem}.frames", r["counts"].get("frames", 0))
+            out = Path(out)
+            mlflow.log_artifact(str(out / "quality.json"), artifact_path="quality")
+            mlflow.log_artifact(str(out / "quality.md"), artifact_path="quality")
+            mlflow.log_artifact(str(out / MANIFEST), artifact_path="dataset")
+            if len(result.manifest):
+                ds = mlflow.data.from_pandas(result.manifest, source=str((out / MANIFEST).resolve()),
+                                             name="reinvbc-decoded", digest=result.digest[:16])
+                mlflow.log_input(ds, context="decode")
+    return result
