@@ -106,7 +106,8 @@ def main() -> None:
         print(f"\n{'':48s} {'seconds':>9s} {'frames/s':>12s}")
         rows = [("python-can bare read", t_bare, n),
                 ("frame arrays through python-can's reader", t_read_pc, n),
-                ("frame arrays through the compiled BLF reader", t_read, n),
+                ("frame arrays, project reader" + (" (compiled BLF)" if a.format == "blf" else " (= python-can)"),
+                 t_read, n),
                 (f"cantools decode_message loop (timed {len(pairs):,})", t_ct_full, n_mapped),
                 ("vectorised decode (same frames)", t_vec, n_mapped),
                 ("end-to-end log -> Parquet episodes", t_e2e, n)]

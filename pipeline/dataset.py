@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -24,13 +26,13 @@ EPISODES_DIR = "episodes"
 MANIFEST = "manifest.parquet"
 
 
-def write_episode(path: str | Path, df: pd.DataFrame, meta: dict[str, Any]) -> str:
-    """Write one episode atomically; returns the file's SHA-256."""
-    table = pa.table({c: df[c].to_numpy() for c in df.columns})
-    info = {"units": {c: UNITS[c] for c in df.columns}, **meta}
+def write_episode(path: str | Path, columns: Mapping[str, np.ndarray], meta: dict[str, Any]) -> str:
+    """Write one episode (columns in order, ``t`` first) atomically; returns the file's SHA-256."""
+    table = pa.table(dict(columns))
+    info = {"units": {c: UNITS[c] for c in columns}, **meta}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), META_KEY: json.dumps(info).encode()})
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        pq.write_table(table, tmp, compression="snappy")
         digest = hashlib.sha256(tmp.read_bytes()).hexdigest()
     return digest
 

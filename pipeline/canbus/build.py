@@ -65,7 +65,7 @@ def _decode_one(log: Path, out: Path, dbc: str | None, signals: str, prm: Decode
         row = {
             "episode_id": eid, "source_file": _rel(log, root), "source_sha256": sha,
             "vehicle": sheet.get("vehicle", smap.vehicle), "scenario": sheet.get("scenario", "unknown"),
-            "surface": sheet.get("surface", "unknown"), "v0_kmh": float(df["v"].iloc[round(meta["onset_s"] / 0.02)]),
+            "surface": sheet.get("surface", "unknown"), "v0_kmh": float(df["v"][round(meta["onset_s"] / 0.02)]),
             "controller": sheet.get("controller", "unknown"), "seed": int(sheet.get("seed", -1)),
             "split": sheet.get("split") or deterministic_split(sha, j, val_share), "campaign": campaign,
             "n_samples": meta["n_samples"], "quality_flags": ";".join(report["warnings"]),

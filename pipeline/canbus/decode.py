@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 from cantools.database.can import Database, Message
 
 from pipeline.canbus.dbc import cycle_time_s
@@ -41,10 +40,11 @@ class DecodeParams:
 
 @dataclass
 class LogResult:
-    """A decoded log: its quality report and its episodes (grid DataFrames with their application)."""
+    """A decoded log: its quality report and its episodes (grid columns ``name -> array`` with their brake
+    application; ``t`` first, then contract order)."""
 
     report: QualityReport
-    episodes: list[tuple[Application, pd.DataFrame]] = field(default_factory=list)
+    episodes: list[tuple[Application, dict[str, np.ndarray]]] = field(default_factory=list)
     t0: float = 0.0  #: absolute time of grid index 0 (s)
     partial_applications: int = 0
     dropped: list[str] = field(default_factory=list)
@@ -186,7 +186,7 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
         table = {"t": np.arange(a.end - a.start) * GRID_DT}
         table |= {c: cols[c][sl].astype(np.float32) for c in OBS_CHANNELS if c in cols}
         table |= {c: cols[c][sl].astype(np.int8) for c in ACTION_CHANNELS if c in cols}
-        res.episodes.append((a, pd.DataFrame(table)))
+        res.episodes.append((a, table))
     if res.partial_applications:
         rep.notes.append(f"{res.partial_applications} brake application(s) did not reach standstill")
     rep.notes += res.dropped
@@ -196,6 +196,6 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
 
 def episode_meta(res: LogResult, j: int) -> dict[str, Any]:
     """Grid facts of episode ``j``: absolute start time, onset offset, length."""
-    a, df = res.episodes[j]
+    a, cols = res.episodes[j]
     return {"t0_epoch": res.t0 + a.start * GRID_DT, "onset_s": (a.onset - a.start) * GRID_DT,
-            "stop_s": (a.stop - a.start) * GRID_DT, "n_samples": len(df)}
+            "stop_s": (a.stop - a.start) * GRID_DT, "n_samples": len(cols["t"])}

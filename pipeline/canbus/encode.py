@@ -113,7 +113,7 @@ def encode_run(db: Database, smap: SignalMap, frames: np.ndarray, commands: np.n
                 continue
             out.append((t + jitter[n], msg.frame_id, bytes(data)))
     out.sort(key=lambda r: r[0])
-    return [can.Message(timestamp=start_time + t, arbitration_id=fid, is_extended_id=False, data=d, channel=0)
+    return [can.Message(timestamp=float(start_time + t), arbitration_id=fid, is_extended_id=False, data=d, channel=0)
             for t, fid, d in out]
 
 

@@ -26,22 +26,21 @@ def braking_report(log: str | Path, db, smap, steering_ratio: float, wheelbase_m
     sheet = run_sheet_of(log) or {}
     out: dict[str, Any] = {"log": str(log), "quality": res.report.as_dict(), "applications": []}
     for j, (a, df) in enumerate(res.episodes):
-        w = df[[f"w_{x}" for x in WHEELS]].to_numpy()
-        v0 = float(df["v"].iloc[a.onset - a.start])
+        w = np.stack([df[f"w_{x}"] for x in WHEELS], axis=1)
+        v0 = float(df["v"][a.onset - a.start])
         if mu_peak:
             ideal = (v0 / KMH_PER_MS) ** 2 / (2 * mu_peak * G)
         else:
             ideal = float(sheet.get("ideal_distance_m", np.nan)) if j == 0 else float("nan")
-        m = braking_metrics(df["t"].to_numpy(), df["v"].to_numpy(), df["yaw_rate"].to_numpy(),
-                            df["steer"].to_numpy(), df["f_brake"].to_numpy(), w, steering_ratio=steering_ratio,
+        m = braking_metrics(df["t"], df["v"], df["yaw_rate"], df["steer"], df["f_brake"], w,
+                            steering_ratio=steering_ratio,
                             wheelbase_m=wheelbase_m, ideal_distance_m=ideal)
         entry = {"index": j, "t_onset_s": round(res.t0 + a.onset * 0.02 - res.t0, 3), **m.as_dict()}
         if plot:
             p = Path(plot)
             path = p if len(res.episodes) == 1 else p.with_name(f"{p.stem}_{j}{p.suffix}")
-            u = df[[f"u_{x}" for x in WHEELS]].to_numpy() if "u_fl" in df else None
-            braking_figure(df["t"].to_numpy(), {c: df[c].to_numpy() for c in df.columns}, f"{log.name} #{j}",
-                           path, u, df["t"].to_numpy() if u is not None else None)
+            u = np.stack([df[f"u_{x}"] for x in WHEELS], axis=1) if "u_fl" in df else None
+            braking_figure(df["t"], df, f"{log.name} #{j}", path, u, df["t"] if u is not None else None)
             entry["plot"] = str(path)
         out["applications"].append(entry)
     out["partial_applications"] = res.partial_applications

@@ -109,8 +109,8 @@ def test_vw_log_decodes_into_an_episode_of_the_mapped_channels(vw, vw_map, curve
     res = decode_log(path, vw, vw_map)
     assert res.report.status == "accepted", res.report.as_dict()
     (a, df), = res.episodes
-    assert set(df.columns) == {"t", *VW_MAP["channels"]}
+    assert set(df) == {"t", *VW_MAP["channels"]}
     truth = tr.metrics(0)
-    assert float(df["v"].iloc[a.onset - a.start]) == pytest.approx(truth.v0_kmh, abs=1.0)
-    assert df["yaw_rate"].iloc[: a.onset - a.start].mean() == pytest.approx(35 / 3.6 / 40, rel=0.1)
-    assert df["steer"].iloc[0] > 0.3  # left curve: positive steering-wheel angle through the sign bit
+    assert float(df["v"][a.onset - a.start]) == pytest.approx(truth.v0_kmh, abs=1.0)
+    assert df["yaw_rate"][: a.onset - a.start].mean() == pytest.approx(35 / 3.6 / 40, rel=0.1)
+    assert df["steer"][0] > 0.3  # left curve: positive steering-wheel angle through the sign bit

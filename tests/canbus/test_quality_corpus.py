@@ -46,7 +46,7 @@ def test_clean_log_is_accepted_with_one_episode(runs, testcar, tmp_path, suffix)
     res = _decode(tmp_path, testcar, _msgs(runs, testcar), "run" + suffix)
     assert _status(res) == (ACCEPTED, 1), res.report.as_dict()
     _, df = res.episodes[0]
-    assert list(df.columns[:2]) == ["t", "v"] and np.allclose(np.diff(df["t"]), 0.02)
+    assert list(df)[:2] == ["t", "v"] and np.allclose(np.diff(df["t"]), 0.02)
     assert res.report.counts["unknown_id_frames"] == 0
 
 
@@ -204,7 +204,7 @@ def test_two_stops_in_one_log_and_a_stop_without_standstill(runs, testcar, tmp_p
     assert len(res.episodes) == 2 and res.partial_applications == 1
     assert rep["status"] == WARNINGS  # counters restart at each joined run; one stop never reached standstill
     assert any("did not reach standstill" in w for w in rep["warnings"])
-    v0s = [float(df["v"].iloc[a.onset - a.start]) for a, df in res.episodes]
+    v0s = [float(df["v"][a.onset - a.start]) for a, df in res.episodes]
     assert v0s == pytest.approx([30.0, 30.0], abs=1.0)
 
 

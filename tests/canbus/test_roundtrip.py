@@ -24,7 +24,7 @@ def _encode(trace, testcar, faults=None):
                       {"master_pressure": trace.channel("pm")[0]}, start_time=1.7e9, faults=faults)
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log", ".asc.gz"])
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log", ".asc.gz", ".trc", ".csv", ".mf4"])
 def test_log_round_trip_equals_the_simulated_values_within_quantisation(trace, testcar, tmp_path, suffix):
     db, smap = testcar
     msgs = _encode(trace, testcar)
@@ -115,3 +115,13 @@ def test_every_shared_real_log_reads(fixtures_dir):
             continue
         n = sum(1 for _ in read_log(path))
         assert n > 0, path.name
+
+
+def test_reader_counts_error_remote_fd_and_extended_frames(fixtures_dir):
+    from pipeline.canbus.reader import read_frames
+
+    frames, rep = read_frames(fixtures_dir / "logs" / "logfile.asc")
+    assert (rep.n_error_frames, rep.n_remote_frames) == (4, 4)
+    assert rep.n_fd_frames == 2 and rep.n_extended > 0 and len(frames.t) == 12
+    frames, rep = read_frames(fixtures_dir / "logs" / "test_CanFdMessage64.asc")
+    assert frames.length.max() == 64 and frames.data.shape[1] == 64
