@@ -7,7 +7,7 @@ export PATH := $(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 export DO_NOT_TRACK := 1
 
-.PHONY: install repro test test-fast lint bench ui clean
+.PHONY: install repro test test-fast lint bench docs ui clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,11 @@ lint: install
 
 bench: install  ## benchmarks; figures go to bench/RESULTS.md by hand, with machine and date
 	$(BIN)/python bench/sim_throughput.py
+	$(BIN)/python bench/decode_throughput.py
+	$(BIN)/python bench/model_rollout.py
+
+docs: install  ## regenerate the README's figures
+	$(BIN)/reinvbc graph --out docs/causal_graph.png
 
 ui: install  ## MLflow UI on http://127.0.0.1:5000
 	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db --host 127.0.0.1 --port 5000

@@ -33,3 +33,27 @@ stages:
     metrics:
       - metrics/decode.json:
           cache: false
+
+  train_dynamics:
+    cmd: >-
+      reinvbc train-dynamics --params params.yaml --decoded data/decoded --out data/dynamics
+      --metrics metrics/dynamics.json
+    deps:
+      - pipeline/dynamics
+      - pipeline/stages/train_dynamics.py
+      - data/decoded
+    params:
+      - dynamics
+    outs:
+      - data/dynamics
+    metrics:
+      - metrics/dynamics.json:
+          cache: false
+
+plots:
+  - data/dynamics/horizon_errors.csv:
+      x: step
+      y: [causal_gru, gru_one_step, mlp_ensemble]
+      title: Validation roll-out error (normalised RMSE) vs horizon
+      x_label: roll-out step (20 ms)
+      y_label: normalised RMSE

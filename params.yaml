@@ -35,3 +35,24 @@ decode:
     max_out_of_range_rate: 0.01
     max_backwards_s: 0.001
     max_gap_periods: 3
+dynamics:
+  h: 20                        # stacked observations (paper: 20)
+  hidden: 128                  # GRU width per module (paper: 128)
+  fc: [128, 128]               # head layers (paper: FC(128, 128))
+  dropout: 0.1
+  epochs: 24                   # paper profile: 1000
+  batch: 128
+  lr: 0.001                    # paper: 1e-4 over 1000 epochs; 1e-3 converges in the CPU budget
+  m: 16                        # longest roll-out in training (paper: 500)
+  curriculum: 0.4              # horizon grows 1 -> m over this share of the epochs
+  grad_clip: 1.0
+  eval_every: 3                # epochs between validation roll-outs (best model kept)
+  patience: 4
+  seed: 11
+  baselines: true              # also train the MLP ensemble and the one-step GRU, and compare
+  ensemble_members: 7
+  ensemble_epochs: 30
+  ensemble_lr: 0.001
+  device: auto                 # cuda when available
+  threads: 2
+  plots: 6

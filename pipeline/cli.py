@@ -13,10 +13,12 @@ ReinVBC: learn an anti-lock braking controller from test-track CAN logs by offli
 Pipeline stages (run them all with `dvc repro`):
   collect     simulate the paper's 36-run campaign on the test car and write raw CAN logs
   decode      raw CAN logs + DBC + signal map -> validated 50 Hz Parquet episodes, manifest, quality report
+  train-dynamics  the causal-graph GRU dynamics model (+ baselines), validated by full-episode roll-outs
 
 Tools:
   simulate    one braking run in the simulator: metrics, and optionally a CAN log and a plot
   report      braking report of one log: distance, deviation, lock-up, efficiency per stop, and a figure
+  graph       draw the dynamics model's causal graph (PNG)
   params      write params.yaml for a profile (default, tiny, paper)
 """
 
@@ -82,6 +84,24 @@ def _cmd_report(a: argparse.Namespace) -> int:
     if rep["partial_applications"]:
         print(f"{rep['partial_applications']} brake application(s) without standstill skipped")
     return 0 if q["status"] != "quarantined" else 1
+
+
+def _cmd_train_dynamics(a: argparse.Namespace) -> int:
+    from pipeline.stages import train_dynamics
+
+    results = train_dynamics.run(a.params, a.decoded, a.out, a.metrics)
+    print(train_dynamics.comparison_table(results))
+    return 0
+
+
+def _cmd_graph(a: argparse.Namespace) -> int:
+    from pipeline.dynamics.graph import draw, topological_order
+
+    draw(str(a.out))
+    for n in topological_order():
+        print(f"{n.name:9s} predicts {', '.join(n.predicts)}\n          history: {', '.join(n.history)}\n"
+              f"          t+1: {', '.join(n.next_inputs)}{' + valve codes' if n.action else ''}")
+    return 0
 
 
 def _cmd_simulate(a: argparse.Namespace) -> int:
@@ -193,6 +213,20 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--plot", type=Path, help="PNG path (one per stop: NAME_<i>.png when several)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=_cmd_report)
+
+    t = sub.add_parser("train-dynamics", help="train the dynamics model (DVC stage)",
+                       description="Train the causal-graph GRU dynamics model on the decoded dataset (train split), "
+                                   "the MLP-ensemble and one-step-GRU baselines, and validate all three by "
+                                   "full-episode roll-outs on the validation split.")
+    t.add_argument("--params", default="params.yaml", help="(default: %(default)s)")
+    t.add_argument("--decoded", default="data/decoded", help="decoded dataset (default: %(default)s)")
+    t.add_argument("--out", default="data/dynamics", help="model folder (default: %(default)s)")
+    t.add_argument("--metrics", default="metrics/dynamics.json", help="(default: %(default)s)")
+    t.set_defaults(func=_cmd_train_dynamics)
+
+    gr = sub.add_parser("graph", help="draw the causal graph of the dynamics model")
+    gr.add_argument("--out", type=Path, default=Path("docs/causal_graph.png"))
+    gr.set_defaults(func=_cmd_graph)
 
     s = sub.add_parser("simulate", help="one braking run in the simulator",
                        description="Simulate one emergency stop and print its braking metrics (distance, "

@@ -122,3 +122,41 @@ def decode_config(params: dict) -> DecodeConfig:
     if cfg.workers < 1:
         raise ValueError("params decode.workers must be >= 1")
     return cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class DynamicsConfig:
+    """The ``train_dynamics`` stage: architecture, training and the baselines."""
+
+    h: int = 20
+    hidden: int = 128
+    fc: tuple[int, ...] = (128, 128)
+    dropout: float = 0.1
+    train: Any = None  # TrainParams
+    baselines: bool = True
+    ensemble_members: int = 7
+    ensemble_epochs: int = 30
+    ensemble_lr: float = 1e-3
+    device: str = "auto"  #: auto = CUDA when available
+    threads: int = 2  #: CPU threads for torch
+    plots: int = 6  #: validation episodes drawn
+
+    def resolved_device(self) -> str:
+        import torch
+
+        if self.device == "auto":
+            return "cuda" if torch.cuda.is_available() else "cpu"
+        return self.device
+
+
+def dynamics_config(params: dict) -> DynamicsConfig:
+    """Validated ``dynamics`` section."""
+    from pipeline.dynamics.train import TrainParams
+
+    sec = dict(params.get("dynamics") or {})
+    train_keys = {f.name for f in dataclasses.fields(TrainParams)}
+    tp = _build(TrainParams, {k: sec.pop(k) for k in list(sec) if k in train_keys}, "params dynamics")
+    cfg = _build(DynamicsConfig, {**sec, "train": tp}, "params dynamics")
+    if cfg.h < 2 or tp.m < 1 or tp.epochs < 1:
+        raise ValueError("params dynamics: need h >= 2, m >= 1, epochs >= 1")
+    return cfg

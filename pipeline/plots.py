@@ -44,9 +44,14 @@ def braking_figure(t: np.ndarray, ch: dict[str, np.ndarray], title: str, path: s
         ax[3].set_ylabel("valve")
     ax[-1].set_xlabel("t (s)")
     fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Lay out, write atomically as PNG, and close a figure."""
     fig.tight_layout()
     path = Path(path)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(tmp, dpi=dpi, format="png")
     plt.close(fig)
     return path

@@ -4,3 +4,12 @@ collect:
   scenarios: [high_adhesion_straight, split_friction_straight]
   runs_per_cell: 2
   pre_roll_s: [0.4, 0.5]
+dynamics:
+  hidden: 32
+  fc: [32, 32]
+  epochs: 3
+  m: 3
+  eval_every: 1
+  ensemble_members: 3
+  ensemble_epochs: 2
+  plots: 1

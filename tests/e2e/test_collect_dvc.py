@@ -111,4 +111,34 @@ def test_dvc_repro_decode_builds_the_dataset_and_tracks_it(project):
     assert name == "reinvbc-decoded" and tags["dataset_digest"].startswith(digest)
     metrics = dict(con.execute("select key, value from metrics where run_uuid = ?", (runs["decode"],)).fetchall())
     assert metrics["quality.episodes"] == 8
-    assert "up to date" in _sh(["dvc", "status"], dst, env).lower()
+    assert "up to date" in _sh(["dvc", "status", "decode"], dst, env).lower()
+
+
+def test_dvc_repro_train_dynamics_tiny_logs_a_loadable_model(project):
+    dst, env = project
+    _sh(["dvc", "repro", "train_dynamics"], dst, env)
+    out = dst / "data" / "dynamics"
+    results = json.loads((out / "validation.json").read_text())
+    assert set(results) == {"causal_gru", "gru_one_step", "mlp_ensemble"}
+    assert "| metric | causal_gru | gru_one_step | mlp_ensemble |" in (out / "validation.md").read_text()
+    assert list((out / "plots").glob("rollout_*.png")) and (out / "horizon_errors.csv").is_file()
+
+    from pipeline.dynamics.checkpoint import load
+
+    model = load(out)  # weights_only load
+    assert model.cfg.hidden == 32  # the tiny profile's architecture
+
+    import mlflow
+    import numpy as np
+
+    mlflow.set_tracking_uri(f"sqlite:///{dst / 'mlflow.db'}")
+    run = mlflow.search_runs(experiment_names=["reinvbc"], filter_string="tags.stage = 'train_dynamics'",
+                             output_format="list")[0]
+    assert run.data.tags["dataset_digest"] and run.data.metrics["causal_gru.normalised_rmse_at_full"] > 0
+    pyfunc = mlflow.pyfunc.load_model(f"runs:/{run.info.run_id}/dynamics_model")
+    window = np.zeros((2, 20, 18), np.float32)
+    window[..., 0] = 40.0
+    pred = pyfunc.predict({"window": window, "u": np.full((2, 4), 3, np.int64),
+                           "driver_next": np.zeros((2, 18), np.float32)})
+    assert pred.shape == (2, 18) and np.isfinite(pred).all()
+    assert "up to date" in _sh(["dvc", "status"], dst, env).lower()  # the whole chain is reproduced

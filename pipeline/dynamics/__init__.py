@@ -1,0 +1,1 @@
+"""The learned vehicle dynamics model: a causal graph of four GRU modules with Gaussian heads (ReinVBC)."""

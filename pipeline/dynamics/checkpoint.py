@@ -1,0 +1,50 @@
+"""Saving and loading a dynamics model without pickle: tensors (``torch.load(weights_only=True)``) + JSON config."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from pipeline.contract import OBS_CHANNELS
+from pipeline.dynamics.model import DynamicsModel, ModelConfig
+from pipeline.fileio import atomic_path, write_json
+
+WEIGHTS, CONFIG = "model.pt", "config.json"
+FORMAT = "reinvbc-dynamics/1"
+
+
+def save(model: DynamicsModel, folder: str | Path, extra: dict | None = None) -> Path:
+    """``folder/model.pt`` (state dict: weights and normalisation) and ``folder/config.json``, atomically."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with atomic_path(folder / WEIGHTS) as tmp:
+        torch.save({k: v.detach().cpu() for k, v in model.state_dict().items()}, tmp)
+    write_json(folder / CONFIG, {"format": FORMAT, "channels": list(OBS_CHANNELS), "model": model.cfg.to_json(),
+                                 **(extra or {})})
+    return folder
+
+
+def load(folder: str | Path, device: str = "cpu") -> DynamicsModel:
+    """The model saved in ``folder``; a config that does not fit the weights (or this code) is a clear error."""
+    folder = Path(folder)
+    if not (folder / CONFIG).is_file() or not (folder / WEIGHTS).is_file():
+        raise FileNotFoundError(f"no dynamics model in {folder} (need {CONFIG} and {WEIGHTS})")
+    doc = json.loads((folder / CONFIG).read_text())
+    if doc.get("format") != FORMAT:
+        raise ValueError(f"{folder / CONFIG}: format {doc.get('format')!r}, expected {FORMAT!r}")
+    if doc.get("channels") != list(OBS_CHANNELS):
+        raise ValueError(f"{folder}: the model was trained on channels {doc.get('channels')}, this code uses "
+                         f"{list(OBS_CHANNELS)}")
+    cfg = ModelConfig.from_json(doc["model"])
+    state = torch.load(folder / WEIGHTS, map_location=device, weights_only=True)
+    norm = {k: state[k] for k in ("obs_mean", "obs_std", "delta_mean", "delta_std")}
+    model = DynamicsModel(cfg, norm).to(device)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ValueError(f"{folder}: the weights do not fit the saved config (h={cfg.h}, hidden={cfg.hidden}, "
+                         f"fc={cfg.fc}): {str(exc).splitlines()[0]}") from None
+    model.eval()
+    return model

@@ -1,0 +1,87 @@
+"""The decoded dataset as tensors for the dynamics model: padded episodes, normalisation, window sampling."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pipeline.contract import ACTION_CHANNELS, DYNAMIC_CHANNELS, OBS_CHANNELS
+from pipeline.dataset import read_episode, read_manifest
+
+
+@dataclass
+class EpisodeSet:
+    """Episodes of one split, padded to the longest: ``obs (E, T, 18)``, ``u (E, T, 4)``, ``length (E,)``."""
+
+    ids: list[str]
+    obs: torch.Tensor
+    u: torch.Tensor
+    length: torch.Tensor
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+def load_split(root: str | Path, split: str) -> EpisodeSet:
+    """All episodes of ``split`` in the decoded dataset at ``root``; clear errors when channels are missing."""
+    man = read_manifest(root)
+    man = man[man["split"] == split]
+    if not len(man):
+        raise ValueError(f"the dataset at {root} has no {split!r} episodes")
+    frames = []
+    for path in man["path"]:
+        df, _ = read_episode(Path(root) / path)
+        missing = [c for c in (*OBS_CHANNELS, *ACTION_CHANNELS) if c not in df]
+        if missing:
+            raise ValueError(f"{path}: the dynamics model needs every canonical channel; missing {missing}")
+        frames.append((df[list(OBS_CHANNELS)].to_numpy(np.float32), df[list(ACTION_CHANNELS)].to_numpy(np.int64)))
+    t_max = max(len(o) for o, _ in frames)
+    obs = np.zeros((len(frames), t_max, len(OBS_CHANNELS)), dtype=np.float32)
+    u = np.full((len(frames), t_max, len(ACTION_CHANNELS)), 3, dtype=np.int64)
+    for i, (o, a) in enumerate(frames):
+        obs[i, : len(o)], u[i, : len(a)] = o, a
+        obs[i, len(o):] = o[-1]  # padding repeats the last sample (masked out of every loss)
+    return EpisodeSet(list(man["episode_id"]), torch.from_numpy(obs), torch.from_numpy(u),
+                      torch.tensor([len(o) for o, _ in frames]))
+
+
+@dataclass
+class Normaliser:
+    """Per-channel mean/std of the observations and of the one-step deltas of the dynamic variables."""
+
+    obs_mean: torch.Tensor
+    obs_std: torch.Tensor
+    delta_mean: torch.Tensor
+    delta_std: torch.Tensor
+
+    @classmethod
+    def fit(cls, eps: EpisodeSet) -> Normaliser:
+        """Statistics over the valid samples of the (training) episodes."""
+        mask = torch.arange(eps.obs.shape[1])[None] < eps.length[:, None]
+        x = eps.obs[mask]
+        idx = [OBS_CHANNELS.index(c) for c in DYNAMIC_CHANNELS]
+        d = (eps.obs[:, 1:, idx] - eps.obs[:, :-1, idx])[mask[:, 1:]]
+        return cls(x.mean(0), x.std(0).clamp_min(1e-3), d.mean(0), d.std(0).clamp_min(1e-4))
+
+    def state(self) -> dict[str, torch.Tensor]:
+        return {"obs_mean": self.obs_mean, "obs_std": self.obs_std, "delta_mean": self.delta_mean,
+                "delta_std": self.delta_std}
+
+
+def sample_windows(eps: EpisodeSet, n: int, h: int, m: int, gen: torch.Generator) -> tuple[torch.Tensor, ...]:
+    """``n`` training windows: ``h`` real observations up to t0, then ``m`` steps to predict.
+
+    Returns ``obs (n, h + m, 18)``, ``u (n, h + m, 4)`` and ``valid (n, m)`` (False past the episode's end).
+    """
+    e = torch.randint(len(eps), (n,), generator=gen)
+    last_start = (eps.length[e] - 2 - (h - 1)).clamp_min(0)
+    t0 = (h - 1) + (torch.rand(n, generator=gen) * (last_start + 1).float()).long()
+    steps = torch.arange(-(h - 1), m + 1)
+    t = (t0[:, None] + steps[None]).clamp(0, eps.obs.shape[1] - 1)
+    obs = eps.obs[e[:, None], t]
+    u = eps.u[e[:, None], t]
+    valid = (t0[:, None] + torch.arange(1, m + 1)[None]) < eps.length[e][:, None]
+    return obs, u, valid

@@ -1,0 +1,110 @@
+"""Training the dynamics model (paper eq. model_obj): one-step plus multi-step roll-out likelihood.
+
+For each batch of windows the model reads ``h`` real observations, then rolls ``m`` steps feeding itself its own
+mean predictions (recorded valve codes and driver inputs from the data), and the loss is the Gaussian negative
+log-likelihood of the recorded dynamic variables at every step (averaged; steps past an episode's end are
+masked). The horizon grows linearly from 1 to ``m`` over the first ``curriculum`` share of the epochs. Adam,
+gradient-norm clipping, and the best model by validation roll-out error is kept (early stopping).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from pipeline.dynamics.data import EpisodeSet, sample_windows
+from pipeline.dynamics.model import DynamicsModel, gaussian_nll
+
+
+@dataclass(frozen=True)
+class TrainParams:
+    """Hyper-parameters of one training run (paper appendix values in the ``paper`` profile)."""
+
+    epochs: int = 30
+    batch: int = 128
+    lr: float = 1e-3
+    m: int = 20  #: longest roll-out horizon (steps)
+    curriculum: float = 0.5  #: share of epochs over which the horizon grows from 1 to m
+    grad_clip: float = 1.0
+    eval_every: int = 2  #: epochs between validation roll-outs
+    patience: int = 6  #: evaluations without improvement before stopping
+    seed: int = 0
+
+
+def horizon(epoch: int, p: TrainParams) -> int:
+    """The roll-out horizon of an epoch under the curriculum."""
+    ramp = max(1, math.ceil(p.curriculum * p.epochs))
+    return min(p.m, 1 + (p.m - 1) * epoch // ramp) if p.m > 1 else 1
+
+
+def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Mean NLL over the ``m`` roll-out steps of windows from :func:`sample_windows`."""
+    h = model.cfg.h
+    m = valid.shape[1]
+    state = model.warm_up(obs[:, :h])
+    cur = obs[:, h - 1]
+    total, count = obs.new_zeros(()), obs.new_zeros(())
+    for k in range(m):
+        real_next = obs[:, h + k]
+        nxt, mean, log_std = model.predict(state, cur, u[:, h - 1 + k], real_next)
+        nll = gaussian_nll(mean, log_std, model.target(cur, real_next)).mean(-1)
+        w = valid[:, k].float()
+        total = total + (nll * w).sum()
+        count = count + w.sum()
+        if k + 1 < m:
+            state = model.advance(state, nxt)
+            cur = nxt
+    return total / count.clamp_min(1.0)
+
+
+def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
+          validate: Callable[[DynamicsModel], float] | None = None,
+          log: Callable[[int, dict[str, float]], None] | None = None, device: str = "cpu",
+          progress: bool = True) -> tuple[DynamicsModel, list[dict[str, float]]]:
+    """Train ``model``; returns the best model (by ``validate``, lower is better) and the per-epoch history."""
+    from tqdm import tqdm
+
+    gen = torch.Generator().manual_seed(p.seed)
+    torch.manual_seed(p.seed)
+    model.to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=p.lr)
+    n_trans = int((train_eps.length - model.cfg.h).clamp_min(1).sum())
+    per_epoch = max(1, math.ceil(n_trans / p.batch))
+    best, best_score, waited, history = copy.deepcopy(model.state_dict()), math.inf, 0, []
+    bar = tqdm(range(p.epochs), desc="dynamics", unit="epoch", disable=not progress)
+    for epoch in bar:
+        m = horizon(epoch, p)
+        model.train()
+        losses = []
+        for _ in range(per_epoch):
+            obs, u, valid = (t.to(device) for t in sample_windows(train_eps, p.batch, model.cfg.h, m, gen))
+            loss = rollout_loss(model, obs, u, valid)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), p.grad_clip)
+            opt.step()
+            losses.append(loss.item())
+        rec = {"epoch": epoch, "horizon": m, "train_nll": sum(losses) / len(losses)}
+        if validate is not None and (epoch % p.eval_every == p.eval_every - 1 or epoch == p.epochs - 1):
+            model.eval()
+            with torch.no_grad():
+                score = validate(model)
+            rec["val_rollout_error"] = score
+            if score < best_score:
+                best, best_score, waited = copy.deepcopy(model.state_dict()), score, 0
+            else:
+                waited += 1
+        history.append(rec)
+        if log:
+            log(epoch, rec)
+        bar.set_postfix(nll=f"{rec['train_nll']:.3f}", m=m, val=f"{best_score:.3f}")
+        if validate is not None and waited >= p.patience:
+            break
+    if validate is not None:
+        model.load_state_dict(best)
+    model.eval()
+    return model, history

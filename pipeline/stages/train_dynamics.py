@@ -1,0 +1,136 @@
+"""Stage ``train_dynamics``: the causal-graph GRU model, its two baselines, and the validation the paper shows.
+
+Outputs ``data/dynamics/`` (``model.pt`` + ``config.json``, ``validation.json``/``.md``, ``horizon_errors.csv``,
+roll-out figures, the causal-graph figure), ``metrics/dynamics.json``; one MLflow run with parameters, per-epoch
+losses, validation metrics, figures and the model as an MLflow pyfunc model (weights as artefacts, no pickle).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import warnings
+from pathlib import Path
+
+import mlflow
+import numpy as np
+import torch
+
+from pipeline import tracking
+from pipeline.config import dynamics_config, load_params
+from pipeline.dataset import dataset_digest, read_manifest
+from pipeline.dynamics import checkpoint
+from pipeline.dynamics.baselines import MLPEnsemble, train_ensemble
+from pipeline.dynamics.data import Normaliser, load_split
+from pipeline.dynamics.graph import draw
+from pipeline.dynamics.model import DynamicsModel, ModelConfig
+from pipeline.dynamics.train import train
+from pipeline.dynamics.validate import GROUPS, HORIZONS, error_curve, metrics, plot_rollout, rollout
+from pipeline.fileio import atomic_dir, write_json, write_text
+
+MODELS = ("causal_gru", "gru_one_step", "mlp_ensemble")
+
+
+def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/decoded",
+        out: str | Path = "data/dynamics", metrics_path: str | Path = "metrics/dynamics.json") -> dict:
+    params = load_params(params_path)
+    cfg = dynamics_config(params)
+    torch.set_num_threads(cfg.threads)
+    device = cfg.resolved_device()
+    train_eps, val_eps = load_split(decoded, "train"), load_split(decoded, "val")
+    norm = Normaliser.fit(train_eps)
+    mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout)
+    digest = dataset_digest(read_manifest(decoded))
+
+    def val_score(model) -> float:
+        return metrics(rollout(model, val_eps, cfg.h, device), val_eps, cfg.h, norm.obs_std)["normalised_rmse@full"]
+
+    with tracking.stage_run("train_dynamics", {"dynamics": params.get("dynamics", {})},
+                            tags={"dataset_digest": digest, "device": device}), atomic_dir(out) as tmp:
+        def log(prefix):
+            return lambda epoch, rec: mlflow.log_metrics(
+                {f"{prefix}.{k}": v for k, v in rec.items() if k != "epoch"}, step=epoch)
+
+        torch.manual_seed(cfg.train.seed)
+        ours, history = train(DynamicsModel(mcfg, norm.state()), train_eps, cfg.train, val_score,
+                              log("causal_gru"), device)
+        models = {"causal_gru": ours}
+        if cfg.baselines:
+            one = dataclasses.replace(cfg.train, m=1)
+            torch.manual_seed(cfg.train.seed)
+            models["gru_one_step"], _ = train(DynamicsModel(mcfg, norm.state()), train_eps, one, val_score,
+                                              log("gru_one_step"), device)
+            ens = MLPEnsemble(cfg.h, norm.state(), cfg.ensemble_members)
+            models["mlp_ensemble"] = train_ensemble(ens, train_eps, cfg.ensemble_epochs, cfg.train.batch,
+                                                    cfg.ensemble_lr, cfg.train.seed, device)
+        results, curves = {}, {}
+        for name, model in models.items():
+            model.eval()
+            pred = rollout(model, val_eps, cfg.h, device)
+            results[name] = metrics(pred, val_eps, cfg.h, norm.obs_std)
+            curves[name] = error_curve(pred, val_eps, cfg.h, norm.obs_std)
+            if name == "causal_gru":
+                for e in range(min(cfg.plots, len(val_eps))):
+                    plot_rollout(pred, val_eps, e, tmp / "plots" / f"rollout_{val_eps.ids[e]}.png",
+                                 f"{val_eps.ids[e]}: model roll-out (orange) vs recorded (blue)")
+        checkpoint.save(ours, tmp, {"dataset_digest": digest, "val_episodes": val_eps.ids,
+                                    "history": history})
+        write_json(tmp / "validation.json", results)
+        write_text(tmp / "validation.md", comparison_table(results))
+        _write_curves(tmp / "horizon_errors.csv", curves)
+        draw(str(tmp / "causal_graph.png"))
+        flat = {f"{m}.{k}": v for m, r in results.items() for k, v in r.items()}
+        mlflow.log_metrics({k.replace("@", "_at_"): v for k, v in flat.items()})
+        for f in ["validation.json", "validation.md", "horizon_errors.csv", "causal_graph.png"]:
+            mlflow.log_artifact(str(tmp / f))
+        mlflow.log_artifacts(str(tmp / "plots"), artifact_path="plots")
+        log_pyfunc(tmp, ours)
+    summary = {f"{m}.{k}": v for m, r in results.items() for k, v in r.items()
+               if k.endswith("@full") or k.startswith(("final", "stop"))}
+    write_json(metrics_path, summary)
+    return results
+
+
+def comparison_table(results: dict[str, dict[str, float]]) -> str:
+    """Markdown: full-horizon RMSE per group, final-speed and stop-time errors, one column per model."""
+    names = [m for m in MODELS if m in results]
+    rows = [f"{g} RMSE, full episode" for g in GROUPS] + ["normalised RMSE, full episode",
+                                                           "final speed error (km/h)", "stop time error (s)"]
+    keys = [f"{g}.rmse@full" for g in GROUPS] + ["normalised_rmse@full", "final_speed_error_kmh",
+                                                  "stop_time_error_s"]
+    out = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for label, key in zip(rows, keys, strict=True):
+        vals = [results[n][key] for n in names]
+        best = min(vals)
+        out.append(f"| {label} | " + " | ".join(f"**{v:.3g}**" if v == best else f"{v:.3g}" for v in vals) + " |")
+    horizon_rows = []
+    for h in HORIZONS:
+        tag = "full" if h is None else str(h)
+        vals = " | ".join(f"{results[n][f'speed.rmse@{tag}']:.3g}" for n in names)
+        horizon_rows.append(f"| speed RMSE, first {tag} steps | {vals} |")
+    return "\n".join(out + horizon_rows) + "\n"
+
+
+def _write_curves(path: Path, curves: dict[str, np.ndarray]) -> None:
+    n = max(len(c) for c in curves.values())
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", *curves])
+        for k in range(n):
+            w.writerow([k + 1, *[("" if k >= len(c) or np.isnan(c[k]) else f"{c[k]:.5f}") for c in curves.values()]])
+
+
+def log_pyfunc(folder: Path, model: DynamicsModel) -> None:
+    """The model as an MLflow pyfunc model from code, with a tensor signature."""
+    from mlflow.models import infer_signature
+
+    h = model.cfg.h
+    example = {"window": np.zeros((1, h, 18), np.float32), "u": np.full((1, 4), 3, np.int64),
+               "driver_next": np.zeros((1, 18), np.float32)}
+    signature = infer_signature(example, np.zeros((1, 18), np.float32))
+    code = Path(__file__).resolve().parents[1] / "dynamics" / "mlflow_model.py"
+    with warnings.catch_warnings():  # MLflow nags about type hints and input examples; the signature is explicit
+        warnings.simplefilter("ignore", UserWarning)
+        mlflow.pyfunc.log_model(name="dynamics_model", python_model=str(code),
+                                artifacts={"model_dir": str(folder)}, signature=signature,
+                                pip_requirements=["torch==2.13.0", "numpy"])
