@@ -71,7 +71,8 @@ def run_episodes(specs: list[EpisodeSpec], controller: Controller, config: SimCo
         if np.all(stop_t + post_roll <= now + 1e-9):
             break
     n_total = len(sim.frames)
-    n_frames = np.minimum(np.round((stop_t + post_roll) / Trace.dt_frame).astype(np.int64) + 1, n_total) \
+    end = np.where(np.isfinite(stop_t), stop_t + post_roll, n_total * Trace.dt_frame)  # never stopped: all of it
+    n_frames = np.minimum(np.round(end / Trace.dt_frame).astype(np.int64) + 1, n_total) \
         if record else np.zeros(len(specs), dtype=np.int64)
     return Trace(
         specs=list(specs), controller=controller.name,

@@ -149,3 +149,14 @@ def test_load_transfers_forward_under_braking_and_the_body_pitches_nose_down():
     assert ax[i] < -8.0  # ~1 g
     on = np.flatnonzero(tr.channel("f_brake")[0] > 30)[0]
     assert pitch_rate[on: on + 30].max() > 0.02  # nose dives at brake onset (ISO: pitch + nose down)
+
+
+def test_a_car_that_never_stops_is_recorded_whole_and_reported_as_not_stopped():
+    class Release(make_controller("no_control").__class__):
+        def act(self, obs):
+            return np.full((obs.shape[0], 4), 2)  # dump every wheel, always: no braking at all
+
+    tr = run_episodes([make_episode("high_adhesion_straight", 40.0, seed=1)], Release(), t_max=3.0)
+    assert tr.n_frames[0] == tr.frames.shape[1]
+    m = tr.metrics(0)
+    assert not m.stopped and m.distance_m > 25.0

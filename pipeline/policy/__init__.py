@@ -1,0 +1,1 @@
+"""The braking policy: discrete soft actor-critic trained inside the learned dynamics model (ReinVBC)."""

@@ -1,0 +1,105 @@
+"""ReinVBC's policy optimisation (paper Algorithm 1): SAC in the learned model, full-length roll-outs.
+
+``envs`` episodes run in the model environment at once. Each starts from an h-step window of recorded data
+and gets its own speed augmentation ``v_aug ~ U[l_aug, h_aug]`` (added to v and w of the states the policy sees
+and stores; the model and the reward work at the recorded speeds). Each step: act, step the model, compute
+the contract's reward on the predicted observation, store ``(s_aug, a, r, s'_aug, terminal)``, update SAC;
+finished episodes (standstill, or ``h_max`` steps: a truncation, bootstrapped) restart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from pipeline.contract import WHEELS
+from pipeline.dynamics.env import ModelEnv
+from pipeline.policy.act import Policy
+from pipeline.policy.augment import augment
+from pipeline.policy.buffer import ReplayBuffer
+from pipeline.policy.reward import reward_terms
+from pipeline.policy.sac import SAC, SACParams
+
+
+@dataclass(frozen=True)
+class PolicyTrainParams:
+    """Roll-out and schedule settings (SAC's own in ``SACParams``)."""
+
+    envs: int = 64
+    iterations: int = 2000  #: environment steps of the whole batch
+    updates_per_iteration: int = 1
+    warmup_iterations: int = 50  #: uniform random actions first
+    buffer: int = 200_000
+    h_max: int = 400
+    aug_low_kmh: float = -10.0
+    aug_high_kmh: float = 60.0
+    eval_every: int = 250
+    seed: int = 0
+
+
+def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: float, wheelbase_m: float,
+                 p: PolicyTrainParams, sp: SACParams, evaluate: Callable[[Policy], dict[str, float]] | None = None,
+                 log: Callable[[int, dict[str, float]], None] | None = None, progress: bool = True
+                 ) -> tuple[SAC, list[dict[str, float]]]:
+    """Train SAC in ``env``; returns the agent and the log records (per ``eval_every`` window)."""
+    from tqdm import tqdm
+
+    torch.manual_seed(p.seed)
+    gen = torch.Generator(device=env.device).manual_seed(p.seed)
+    h = env.h
+    agent = SAC(h * 18, sp).to(env.device)
+    policy = Policy(agent.actor, norm["obs_mean"], norm["obs_std"], h)
+    buf = ReplayBuffer(p.buffer, h * 18, env.device)
+
+    def v_aug(n: int) -> torch.Tensor:
+        return p.aug_low_kmh + (p.aug_high_kmh - p.aug_low_kmh) * torch.rand(n, generator=gen, device=env.device)
+
+    window = env.reset()
+    aug = v_aug(env.b)
+    ep_ret = torch.zeros(env.b, device=env.device)
+    ep_terms = {k: torch.zeros(env.b, device=env.device) for k in ("speed", "yaw", "slip")}
+    finished: list[dict[str, float]] = []
+    records, window_stats = [], []
+    for it in tqdm(range(p.iterations), desc="sac", unit="it", disable=not progress):
+        s = policy.state(augment(window, aug))
+        if it < p.warmup_iterations:
+            u = torch.randint(0, 4, (env.b, len(WHEELS)), generator=gen, device=env.device)
+        else:
+            u = agent.act(s, gen=gen)
+        window2, term, trunc = env.step(u)
+        terms = reward_terms(window2[:, -1], steering_ratio, wheelbase_m)
+        s2 = policy.state(augment(window2, aug))
+        a = u[:, 0] + 4 * u[:, 1] + 16 * u[:, 2] + 64 * u[:, 3]
+        buf.add(s, a, terms["total"], s2, term)
+        ep_ret += terms["total"]
+        for k in ep_terms:
+            ep_terms[k] += terms[k]
+        done = (term | trunc).nonzero().flatten()
+        if len(done):
+            for i in done.tolist():
+                terms_i = {f"reward_{k}": float(v[i]) for k, v in ep_terms.items()}
+                finished.append({"return": float(ep_ret[i]), **terms_i, "length": float(env.steps[i])})
+            ep_ret[done] = 0.0
+            for v in ep_terms.values():
+                v[done] = 0.0
+            window2 = env.reset(done)
+            aug[done] = v_aug(len(done))
+        window = window2
+        if it >= p.warmup_iterations:
+            for _ in range(p.updates_per_iteration):
+                window_stats.append(agent.update(*buf.sample(sp.batch, gen)))
+        if (it + 1) % p.eval_every == 0 or it + 1 == p.iterations:
+            rec = {"iteration": it + 1}
+            if window_stats:
+                rec |= {k: sum(d[k] for d in window_stats) / len(window_stats) for k in window_stats[0]}
+            if finished:
+                rec |= {k: sum(d[k] for d in finished) / len(finished) for k in finished[0]}
+            if evaluate is not None:
+                rec |= evaluate(policy)
+            records.append(rec)
+            if log:
+                log(it + 1, rec)
+            window_stats, finished = [], []
+    return agent, records
