@@ -58,12 +58,12 @@ def _cmd_decode(a: argparse.Namespace) -> int:
 
 
 def _cmd_report(a: argparse.Namespace) -> int:
-    from pipeline.canbus.build import _context
+    from pipeline.canbus.build import decode_context
     from pipeline.canbus.report import braking_report
     from pipeline.sim.vehicle import VehicleParams
 
     cfg = _decode_cfg(a)
-    db, smap, _, _ = _context(cfg.dbc, cfg.signals)
+    db, smap, _, _ = decode_context(cfg.dbc, cfg.signals)
     car = VehicleParams()
     rep = braking_report(a.log, db, smap, a.steering_ratio or car.steering_ratio, a.wheelbase or car.wheelbase_m,
                          a.mu, a.plot, cfg.params)

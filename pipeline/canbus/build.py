@@ -40,7 +40,8 @@ class BuildResult:
 
 
 @functools.lru_cache(maxsize=4)
-def _context(dbc: str | None, signals: str):
+def decode_context(dbc: str | None, signals: str):
+    """The DBC, the validated signal map and both files' SHA-256 (cached per process)."""
     smap = load_signal_map(signals)
     db = load_dbc(dbc or smap.dbc_path)
     smap.validate(db)
@@ -49,7 +50,7 @@ def _context(dbc: str | None, signals: str):
 
 def _decode_one(log: Path, out: Path, dbc: str | None, signals: str, prm: DecodeParams, val_share: float,
                 root: Path | None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    db, smap, dbc_sha, map_sha = _context(dbc, signals)
+    db, smap, dbc_sha, map_sha = decode_context(dbc, signals)
     res = decode_log(log, db, smap, prm)
     report = res.report.as_dict()
     report["path"] = _rel(log, root)
@@ -93,7 +94,7 @@ def build_dataset(logs: list[Path], out: str | Path, signals: str | Path, dbc: s
     if not logs:
         raise ValueError("no CAN logs to decode")
     prm = prm or DecodeParams()
-    _context(str(dbc) if dbc else None, str(signals))  # validate the DBC and map before starting workers
+    decode_context(str(dbc) if dbc else None, str(signals))  # validate the DBC and map before starting workers
     with atomic_dir(out) as tmp:
         (tmp / EPISODES_DIR).mkdir()
         job = functools.partial(_decode_one, out=tmp, dbc=str(dbc) if dbc else None, signals=str(signals),
