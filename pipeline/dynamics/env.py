@@ -16,13 +16,16 @@ from pipeline.dynamics.data import EpisodeSet
 from pipeline.dynamics.validate import Rollable
 
 I_V = OBS_CHANNELS.index("v")
+I_FB = OBS_CHANNELS.index("f_brake")
+BRAKING_N = 30.0
 
 
 class ModelEnv:
     """Batched roll-outs in a learned dynamics model."""
 
     def __init__(self, model: Rollable, data: EpisodeSet, h: int, batch: int, h_max: int = 500, v_eps: float = 1.0,
-                 sample: bool = False, seed: int = 0, device: str = "cpu", min_start_speed: float = 5.0) -> None:
+                 sample: bool = False, seed: int = 0, device: str = "cpu", min_start_speed: float = 5.0,
+                 braking_starts: bool = False) -> None:
         self.model, self.h, self.b, self.h_max, self.v_eps, self.sample = model, h, batch, h_max, v_eps, sample
         self.device = device
         self.obs_data = data.obs.to(device)
@@ -30,8 +33,10 @@ class ModelEnv:
         self.gen = torch.Generator(device=device).manual_seed(seed)
         # valid starts: a full window behind, a next sample ahead, still moving
         t = torch.arange(self.obs_data.shape[1], device=device)
-        self.starts = ((t[None] >= h - 1) & (t[None] < self.length[:, None] - 1)
-                       & (self.obs_data[..., I_V] > min_start_speed)).nonzero()
+        ok = (t[None] >= h - 1) & (t[None] < self.length[:, None] - 1) & (self.obs_data[..., I_V] > min_start_speed)
+        if braking_starts:  # only windows that end while the driver brakes (the part the policy controls)
+            ok &= self.obs_data[..., I_FB] > BRAKING_N
+        self.starts = ok.nonzero()
         if not len(self.starts):
             raise ValueError("no episode offers an h-step window while moving; is the dataset empty?")
 

@@ -174,3 +174,12 @@ def test_mlp_ensemble_trains_and_rolls_out(episodes, norm, seeded):
     nxt, _, _ = ens.predict(st, val.obs[:, 7], val.u[:, 7], val.obs[:, 8], sample=True,
                             generator=torch.Generator().manual_seed(0))
     assert nxt.shape == (len(val), 18)
+
+
+def test_model_env_can_start_only_while_braking(episodes, norm, seeded):
+    model = DynamicsModel(SMALL, norm).eval()
+    env = ModelEnv(model, episodes[0], 8, batch=64, seed=2, braking_starts=True)
+    window = env.reset()
+    assert (window[:, -1, I["f_brake"]] > 30.0).all()
+    anywhere = ModelEnv(model, episodes[0], 8, batch=64, seed=2).reset()
+    assert (anywhere[:, -1, I["f_brake"]] <= 30.0).any()  # the default also starts in the cruising pre-roll
