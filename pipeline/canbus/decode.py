@@ -90,17 +90,17 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
         if -back.min() > lim.max_backwards_s:
             rep.fatal.append(f"time goes backwards by {-back.min():.3f} s at frame {worst + 1}")
             return res
-    order = np.argsort(t, kind="stable")
-    silence = np.flatnonzero(np.diff(t[order]) > BUS_SILENCE_S)
+    t_sorted = np.sort(t)
+    silence = np.flatnonzero(np.diff(t_sorted) > BUS_SILENCE_S)
     if silence.size:
         rep.notes.append(f"bus silent for > {BUS_SILENCE_S:.0f} s {silence.size} time(s), first at "
-                         f"t={t[order][silence[0]] - t[order][0]:.3f} s")
+                         f"t={t_sorted[silence[0]] - t_sorted[0]:.3f} s")
 
     known = {_key(m): m for m in db.messages}
-    uniq, inverse = np.unique(frames.key, return_inverse=True)
-    rep.counts["unknown_id_frames"] = int(sum((inverse == i).sum() for i, k in enumerate(uniq)
-                                              if int(k) not in known))
-    rows_of = {int(k): np.flatnonzero(inverse == i) for i, k in enumerate(uniq)}
+    by_key = np.argsort(frames.key, kind="stable")  # one pass: frames grouped by ID, read order kept inside
+    uniq, first, count = np.unique(frames.key[by_key], return_index=True, return_counts=True)
+    rows_of = {int(k): by_key[i: i + n] for k, i, n in zip(uniq, first, count, strict=True)}
+    rep.counts["unknown_id_frames"] = int(sum(n for k, n in zip(uniq, count, strict=True) if int(k) not in known))
 
     samples: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
     for name in sorted(set(smap.messages()) | set(smap.integrity)):

@@ -8,7 +8,6 @@ the quality gate can report truncation instead of silently using half a log.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,14 +55,20 @@ def read_frames(path: str | Path, fast: bool = True) -> tuple[Frames, ReadReport
     objects the fast reader does not know, go through python-can's reader."""
     path = Path(path)
     rep = ReadReport(file_size=path.stat().st_size)
-    if fast and log_format(path) == ".blf" and not path.name.lower().endswith(".gz"):
-        frames = _read_blf_fast(path, rep)
-        if frames is not None:
-            rep.frames_read = len(frames.t)
-            _check_blf_header(path, rep)
-            rep.n_fd_frames = int(frames.is_fd.sum())
-            rep.n_extended = int((frames.key & np.uint32(EXT_FLAG) != 0).sum())
-            return frames, rep
+    frames = _read_blf_fast(path, rep) if fast and log_format(path) == ".blf" and not path.name.lower().endswith(
+        ".gz") else None
+    if frames is None:
+        frames = _read_python_can(path, rep)
+    rep.frames_read = len(frames.t)
+    _check_blf_header(path, rep)
+    _check_asc_end(path, rep)
+    rep.n_fd_frames = int(frames.is_fd.sum())
+    rep.n_extended = int((frames.key & np.uint32(EXT_FLAG) != 0).sum())
+    return frames, rep
+
+
+def _read_python_can(path: Path, rep: ReadReport) -> Frames:
+    """Frames through python-can's reader for the suffix; a reader error ends the read and is recorded."""
     ts: list[float] = []
     keys: list[int] = []
     datas: list[bytes] = []
@@ -87,13 +92,7 @@ def read_frames(path: str | Path, fast: bool = True) -> tuple[Frames, ReadReport
         rep.error = f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # readers raise many types on garbage: struct.error, zlib.error, IndexError, ...
         rep.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    rep.frames_read = len(ts)
-    _check_blf_header(path, rep)
-    _check_asc_end(path, rep)
-    frames = _to_arrays(ts, keys, datas, fd)
-    rep.n_fd_frames = int(frames.is_fd.sum())
-    rep.n_extended = int((frames.key & np.uint32(EXT_FLAG) != 0).sum())
-    return frames, rep
+    return _to_arrays(ts, keys, datas, fd)
 
 
 def _read_blf_fast(path: Path, rep: ReadReport) -> Frames | None:
@@ -159,8 +158,3 @@ def _to_arrays(ts: list[float], keys: list[int], datas: list[bytes], fd: list[bo
         data[idx, :ln] = np.frombuffer(chunk, dtype=np.uint8).reshape(len(idx), ln)
     return Frames(np.asarray(ts, dtype=np.float64), np.asarray(keys, dtype=np.uint32), length, data,
                   np.asarray(fd, dtype=bool))
-
-
-def n_cpus() -> int:
-    """Cores available to this process."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

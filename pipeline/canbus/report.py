@@ -35,7 +35,7 @@ def braking_report(log: str | Path, db, smap, steering_ratio: float, wheelbase_m
         m = braking_metrics(df["t"], df["v"], df["yaw_rate"], df["steer"], df["f_brake"], w,
                             steering_ratio=steering_ratio,
                             wheelbase_m=wheelbase_m, ideal_distance_m=ideal)
-        entry = {"index": j, "t_onset_s": round(res.t0 + a.onset * 0.02 - res.t0, 3), **m.as_dict()}
+        entry = {"index": j, "t_onset_s": round(a.onset * 0.02, 3), **m.as_dict()}
         if plot:
             p = Path(plot)
             path = p if len(res.episodes) == 1 else p.with_name(f"{p.stem}_{j}{p.suffix}")
