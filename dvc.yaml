@@ -50,6 +50,24 @@ stages:
       - metrics/dynamics.json:
           cache: false
 
+  train_policy:
+    cmd: >-
+      reinvbc train-policy --params params.yaml --decoded data/decoded --dynamics data/dynamics
+      --out data/policy --metrics metrics/policy.json
+    deps:
+      - pipeline/policy
+      - pipeline/stages/train_policy.py
+      - pipeline/sim
+      - data/decoded
+      - data/dynamics
+    params:
+      - policy
+    outs:
+      - data/policy
+    metrics:
+      - metrics/policy.json:
+          cache: false
+
 plots:
   - data/dynamics/horizon_errors.csv:
       x: step
@@ -57,3 +75,23 @@ plots:
       title: Validation roll-out error (normalised RMSE) vs horizon
       x_label: roll-out step (20 ms)
       y_label: normalised RMSE
+  - data/policy/learning_curves.csv:
+      x: iteration
+      y: [return, reward_speed, reward_yaw, reward_slip]
+      title: SAC in the learned model - episode return and reward terms per window
+      x_label: iteration (model steps of the batch)
+      y_label: per-episode sum
+  - sim_check:
+      template: linear
+      x: iteration
+      y:
+        data/policy/learning_curves.csv: [sim.distance_high, sim.distance_low, sim.distance_split]
+      title: Simulator check (40 km/h) - braking distance of the current policy (m)
+      x_label: iteration
+      y_label: distance (m)
+  - sac_losses:
+      x: iteration
+      y:
+        data/policy/learning_curves.csv: [critic_loss, actor_loss, alpha, entropy]
+      title: SAC critic/actor loss, temperature, entropy
+      x_label: iteration

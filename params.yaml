@@ -40,10 +40,10 @@ dynamics:
   hidden: 128                  # GRU width per module (paper: 128)
   fc: [128, 128]               # head layers (paper: FC(128, 128))
   dropout: 0.1
-  epochs: 24                   # paper profile: 1000
+  epochs: 30                   # paper profile: 1000
   batch: 128
   lr: 0.001                    # paper: 1e-4 over 1000 epochs; 1e-3 converges in the CPU budget
-  m: 16                        # longest roll-out in training (paper: 500)
+  m: 64                        # longest roll-out in training (paper: 500); 16 ranked controllers wrongly
   curriculum: 0.4              # horizon grows 1 -> m over this share of the epochs
   grad_clip: 1.0
   eval_every: 3                # epochs between validation roll-outs (best model kept)
@@ -56,3 +56,29 @@ dynamics:
   device: auto                 # cuda when available
   threads: 2
   plots: 6
+policy:
+  seeds: [3]                   # one policy per seed (paper profile: 5); curves show mean +- SE across seeds
+  envs: 64                     # model episodes rolled out side by side
+  iterations: 9000             # model steps of the whole batch (one SAC update each after the warm-up)
+  updates_per_iteration: 1
+  warmup_iterations: 50        # uniform random valve codes first
+  buffer: 200000
+  h_max: 400                   # H_max: steps per model episode (full length: a stop takes 60-200)
+  aug_low_kmh: -10.0           # speed augmentation range [l_aug, h_aug] added to v and w
+  aug_high_kmh: 60.0
+  eval_every: 750              # iterations per logged window (and simulator check)
+  hidden: [256, 256]           # actor and critics FC(256, 256)
+  gamma: 0.95                  # paper 0.99: Q needs ~5x more updates than 10 CPU minutes allow
+  tau: 0.02                    # paper 0.005 (paper profile)
+  lr: 0.0003
+  batch: 256
+  target_entropy_fraction: 0.3 # target entropy = fraction * log(256)
+  init_alpha: 0.02
+  steering_ratio: 15.5         # N_s of the car (reward's expected yaw rate)
+  wheelbase_m: 2.68
+  check_speed_kmh: 40.0        # simulator check: the 3 in-distribution scenarios at this speed
+  check_seeds: [1, 2]
+  output: sim                  # the policy written to data/policy: best simulator check (sim) or model return
+  model_sample: false
+  device: auto
+  threads: 2

@@ -14,6 +14,7 @@ Pipeline stages (run them all with `dvc repro`):
   collect     simulate the paper's 36-run campaign on the test car and write raw CAN logs
   decode      raw CAN logs + DBC + signal map -> validated 50 Hz Parquet episodes, manifest, quality report
   train-dynamics  the causal-graph GRU dynamics model (+ baselines), validated by full-episode roll-outs
+  train-policy    discrete SAC in the learned model, checked in the simulator, registered in MLflow
 
 Tools:
   simulate    one braking run in the simulator: metrics, and optionally a CAN log and a plot
@@ -84,6 +85,22 @@ def _cmd_report(a: argparse.Namespace) -> int:
     if rep["partial_applications"]:
         print(f"{rep['partial_applications']} brake application(s) without standstill skipped")
     return 0 if q["status"] != "quarantined" else 1
+
+
+def _training_args(p: argparse.ArgumentParser, out: str, what: str, metrics: str) -> None:
+    """The arguments every training stage takes: params file, decoded dataset, output folder, metrics file."""
+    p.add_argument("--params", default="params.yaml", help="(default: %(default)s)")
+    p.add_argument("--decoded", default="data/decoded", help="decoded dataset (default: %(default)s)")
+    p.add_argument("--out", default=out, help=f"{what} (default: %(default)s)")
+    p.add_argument("--metrics", default=metrics, help="(default: %(default)s)")
+
+
+def _cmd_train_policy(a: argparse.Namespace) -> int:
+    from pipeline.stages import train_policy
+
+    result = train_policy.run(a.params, a.decoded, a.dynamics, a.out, a.metrics)
+    print(json.dumps(result, indent=2))
+    return 0
 
 
 def _cmd_train_dynamics(a: argparse.Namespace) -> int:
@@ -218,11 +235,20 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Train the causal-graph GRU dynamics model on the decoded dataset (train split), "
                                    "the MLP-ensemble and one-step-GRU baselines, and validate all three by "
                                    "full-episode roll-outs on the validation split.")
-    t.add_argument("--params", default="params.yaml", help="(default: %(default)s)")
-    t.add_argument("--decoded", default="data/decoded", help="decoded dataset (default: %(default)s)")
-    t.add_argument("--out", default="data/dynamics", help="model folder (default: %(default)s)")
-    t.add_argument("--metrics", default="metrics/dynamics.json", help="(default: %(default)s)")
+    _training_args(t, "data/dynamics", "model folder", "metrics/dynamics.json")
     t.set_defaults(func=_cmd_train_dynamics)
+
+    tp = sub.add_parser("train-policy", help="train the braking policy with SAC in the learned model (DVC stage)",
+                        description="Discrete soft actor-critic (4 valve codes x 4 wheels) trained inside the learned "
+                                    "dynamics model from h-step windows of the dataset, with speed augmentation "
+                                    "(paper Algorithm 1). Every policy.eval_every iterations the current policy "
+                                    "brakes the simulated test car on the three in-distribution scenarios; the best "
+                                    "policy by that check and by model return are both kept (policy.output picks "
+                                    "the one written to --out). Logs learning curves to MLflow and registers the "
+                                    "policy as a new version of the model 'reinvbc-policy'.")
+    _training_args(tp, "data/policy", "policy folder", "metrics/policy.json")
+    tp.add_argument("--dynamics", default="data/dynamics", help="dynamics model folder (default: %(default)s)")
+    tp.set_defaults(func=_cmd_train_policy)
 
     gr = sub.add_parser("graph", help="draw the causal graph of the dynamics model")
     gr.add_argument("--out", type=Path, default=Path("docs/causal_graph.png"))

@@ -160,3 +160,40 @@ def dynamics_config(params: dict) -> DynamicsConfig:
     if cfg.h < 2 or tp.m < 1 or tp.epochs < 1:
         raise ValueError("params dynamics: need h >= 2, m >= 1, epochs >= 1")
     return cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyConfig:
+    """The ``train_policy`` stage: SAC (``sac``), the roll-out schedule (``train``), seeds and simulator checks."""
+
+    sac: Any = None  # SACParams
+    train: Any = None  # PolicyTrainParams (its ``seed`` is set per entry of ``seeds``)
+    seeds: tuple[int, ...] = (0,)  #: one policy per seed; learning curves show mean +- SE across them
+    check_speed_kmh: float = 40.0  #: simulator check: the in-distribution scenarios at this speed
+    check_seeds: tuple[int, ...] = (1, 2)  #: noise seeds of the simulator check (repetitions per scenario)
+    output: str = "sim"  #: which best policy the stage writes: ``sim`` (best simulator check) or ``model``
+    steering_ratio: float = 15.5  #: N_s of the car, for the reward's expected yaw rate
+    wheelbase_m: float = 2.68
+    model_sample: bool = False  #: sample the dynamics model's Gaussian in roll-outs (else its mean)
+    device: str = "auto"
+    threads: int = 2
+
+    resolved_device = DynamicsConfig.resolved_device
+
+
+def policy_config(params: dict) -> PolicyConfig:
+    """Validated ``policy`` section: SAC keys and roll-out keys sit side by side in the file."""
+    from pipeline.policy.sac import SACParams
+    from pipeline.policy.train import PolicyTrainParams
+
+    sec = dict(params.get("policy") or {})
+    parts = {}
+    for name, cls in (("sac", SACParams), ("train", PolicyTrainParams)):
+        keys = {f.name for f in dataclasses.fields(cls)} - {"seed"}
+        parts[name] = _build(cls, {k: sec.pop(k) for k in list(sec) if k in keys}, "params policy")
+    cfg = _build(PolicyConfig, {**sec, **parts}, "params policy")
+    if not cfg.seeds or cfg.output not in ("sim", "model"):
+        raise ValueError("params policy: need at least one seed, and output 'sim' or 'model'")
+    if cfg.train.iterations < 1 or cfg.train.envs < 1 or cfg.train.aug_low_kmh > cfg.train.aug_high_kmh:
+        raise ValueError("params policy: need iterations >= 1, envs >= 1 and aug_low_kmh <= aug_high_kmh")
+    return cfg

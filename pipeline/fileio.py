@@ -63,3 +63,19 @@ def atomic_dir(path: str | Path) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
+
+
+def read_artefact_config(folder: str | Path, files: tuple[str, str], fmt: str, channels: list[str], what: str
+                         ) -> dict[str, Any]:
+    """The JSON config of a saved model folder (``files`` = weights, config), checked: both files there, the
+    expected ``format`` string, and the channel list this code uses — each failure a clear error."""
+    folder = Path(folder)
+    weights, config = files
+    if not (folder / config).is_file() or not (folder / weights).is_file():
+        raise FileNotFoundError(f"no {what} in {folder} (need {config} and {weights})")
+    doc = json.loads((folder / config).read_text())
+    if doc.get("format") != fmt:
+        raise ValueError(f"{folder / config}: format {doc.get('format')!r}, expected {fmt!r}")
+    if doc.get("channels") != channels:
+        raise ValueError(f"{folder}: the {what} uses channels {doc.get('channels')}, this code has {channels}")
+    return doc

@@ -8,3 +8,11 @@ dynamics:
   eval_every: 10
   patience: 20
   ensemble_epochs: 200
+policy:
+  seeds: [0, 1, 2, 3, 4]
+  envs: 256
+  iterations: 100000
+  eval_every: 2000
+  h_max: 500
+  gamma: 0.99
+  tau: 0.005

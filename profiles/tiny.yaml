@@ -13,3 +13,13 @@ dynamics:
   ensemble_members: 3
   ensemble_epochs: 2
   plots: 1
+policy:
+  envs: 8
+  iterations: 60
+  warmup_iterations: 10
+  buffer: 4096
+  h_max: 40
+  eval_every: 30
+  hidden: [32, 32]
+  batch: 32
+  check_seeds: [1]

@@ -40,3 +40,43 @@ def testcar():
 
     smap = load_signal_map(SIGNALS)
     return load_dbc(smap.dbc_path), smap
+
+
+@pytest.fixture(scope="session")
+def dataset(tmp_path_factory):
+    """A small decoded dataset made with the simulator (4 runs), shared by the dynamics and policy tests."""
+    from pipeline.canbus.build import build_dataset
+    from pipeline.canbus.corpus import find_logs
+    from pipeline.cli import main
+
+    raw = tmp_path_factory.mktemp("dyn_raw")
+    runs = [("high_adhesion_straight", "rule"), ("low_adhesion_straight", "random"),
+            ("split_friction_straight", "rule"), ("high_adhesion_straight", "random")]
+    for i, (sc, c) in enumerate(runs):
+        assert main(["simulate", "--scenario", sc, "--speed", "40", "--seed", str(i), "--controller", c,
+                     "--log", str(raw / f"{c}_{i}.blf")]) == 0
+    out = tmp_path_factory.mktemp("dyn") / "decoded"
+    build_dataset(find_logs([raw]), out, SIGNALS, workers=1, progress=False, root=raw)
+    return out
+
+
+@pytest.fixture(scope="session")
+def episodes(dataset):
+    """(train, val) episode sets of :func:`dataset` (3 train runs, 1 validation run)."""
+    import pandas as pd
+
+    from pipeline.dataset import MANIFEST
+    from pipeline.dynamics.data import load_split
+
+    # the CLI's run sheets say split "test"; assign the splits here
+    man = pd.read_parquet(dataset / MANIFEST)
+    man["split"] = ["train", "train", "train", "val"]
+    man.to_parquet(dataset / MANIFEST)
+    return load_split(dataset, "train"), load_split(dataset, "val")
+
+
+@pytest.fixture(scope="session")
+def norm(episodes):
+    from pipeline.dynamics.data import Normaliser
+
+    return Normaliser.fit(episodes[0]).state()

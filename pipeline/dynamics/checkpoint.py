@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
 
 from pipeline.contract import OBS_CHANNELS
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
-from pipeline.fileio import atomic_path, write_json
+from pipeline.fileio import atomic_path, read_artefact_config, write_json
 
 WEIGHTS, CONFIG = "model.pt", "config.json"
 FORMAT = "reinvbc-dynamics/1"
@@ -29,14 +28,7 @@ def save(model: DynamicsModel, folder: str | Path, extra: dict | None = None) ->
 def load(folder: str | Path, device: str = "cpu") -> DynamicsModel:
     """The model saved in ``folder``; a config that does not fit the weights (or this code) is a clear error."""
     folder = Path(folder)
-    if not (folder / CONFIG).is_file() or not (folder / WEIGHTS).is_file():
-        raise FileNotFoundError(f"no dynamics model in {folder} (need {CONFIG} and {WEIGHTS})")
-    doc = json.loads((folder / CONFIG).read_text())
-    if doc.get("format") != FORMAT:
-        raise ValueError(f"{folder / CONFIG}: format {doc.get('format')!r}, expected {FORMAT!r}")
-    if doc.get("channels") != list(OBS_CHANNELS):
-        raise ValueError(f"{folder}: the model was trained on channels {doc.get('channels')}, this code uses "
-                         f"{list(OBS_CHANNELS)}")
+    doc = read_artefact_config(folder, (WEIGHTS, CONFIG), FORMAT, list(OBS_CHANNELS), "dynamics model")
     cfg = ModelConfig.from_json(doc["model"])
     state = torch.load(folder / WEIGHTS, map_location=device, weights_only=True)
     norm = {k: state[k] for k in ("obs_mean", "obs_std", "delta_mean", "delta_std")}

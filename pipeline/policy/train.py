@@ -41,9 +41,13 @@ class PolicyTrainParams:
 
 def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: float, wheelbase_m: float,
                  p: PolicyTrainParams, sp: SACParams, evaluate: Callable[[Policy], dict[str, float]] | None = None,
-                 log: Callable[[int, dict[str, float]], None] | None = None, progress: bool = True
+                 log: Callable[[int, dict[str, float], Policy], None] | None = None, progress: bool = True
                  ) -> tuple[SAC, list[dict[str, float]]]:
-    """Train SAC in ``env``; returns the agent and the log records (per ``eval_every`` window)."""
+    """Train SAC in ``env``; returns the agent and the log records (per ``eval_every`` window).
+
+    ``evaluate(policy)`` (e.g. the simulator check) adds its metrics to each window's record; ``log(iteration,
+    record, policy)`` sees every record with the policy as it is at that moment.
+    """
     from tqdm import tqdm
 
     torch.manual_seed(p.seed)
@@ -100,6 +104,6 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
                 rec |= evaluate(policy)
             records.append(rec)
             if log:
-                log(it + 1, rec)
+                log(it + 1, rec, policy)
             window_stats, finished = [], []
     return agent, records

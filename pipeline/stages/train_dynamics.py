@@ -46,7 +46,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         return metrics(rollout(model, val_eps, cfg.h, device), val_eps, cfg.h, norm.obs_std)["normalised_rmse@full"]
 
     with tracking.stage_run("train_dynamics", {"dynamics": params.get("dynamics", {})},
-                            tags={"dataset_digest": digest, "device": device}), atomic_dir(out) as tmp:
+                            tags={"dataset_digest": digest, "device": device}) as run, atomic_dir(out) as tmp:
         def log(prefix):
             return lambda epoch, rec: mlflow.log_metrics(
                 {f"{prefix}.{k}": v for k, v in rec.items() if k != "epoch"}, step=epoch)
@@ -73,7 +73,8 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
                 for e in range(min(cfg.plots, len(val_eps))):
                     plot_rollout(pred, val_eps, e, tmp / "plots" / f"rollout_{val_eps.ids[e]}.png",
                                  f"{val_eps.ids[e]}: model roll-out (orange) vs recorded (blue)")
-        checkpoint.save(ours, tmp, {"dataset_digest": digest, "val_episodes": val_eps.ids,
+        checkpoint.save(ours, tmp, {"dataset_digest": digest, "mlflow_run_id": run.info.run_id,
+                                    "val_episodes": val_eps.ids,
                                     "history": history})
         write_json(tmp / "validation.json", results)
         write_text(tmp / "validation.md", comparison_table(results))

@@ -141,4 +141,49 @@ def test_dvc_repro_train_dynamics_tiny_logs_a_loadable_model(project):
     pred = pyfunc.predict({"window": window, "u": np.full((2, 4), 3, np.int64),
                            "driver_next": np.zeros((2, 18), np.float32)})
     assert pred.shape == (2, 18) and np.isfinite(pred).all()
+
+
+def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
+    dst, env = project
+    _sh(["dvc", "repro", "train_policy"], dst, env)
+    out = dst / "data" / "policy"
+    from pipeline.policy import checkpoint
+
+    policy = checkpoint.load(out)  # weights_only load
+    cfg = checkpoint.read_config(out)
+    assert cfg["selected_by"] == "sim" and cfg["h"] == 20 and cfg["hidden"] == [32, 32]
+    assert checkpoint.load(out / "by_model_return").h == 20
+    rows = (out / "learning_curves.csv").read_text().splitlines()
+    assert rows[0].startswith("seed,iteration,critic_loss") and len(rows) == 1 + 2  # 60 iterations / 30
+    checks = json.loads((out / "checks.json").read_text())
+    assert set(checks) == {"rule", "no_control", "abs", "policy"}
+    assert checks["abs"]["sim.lockup_share"] == 0 and checks["no_control"]["sim.lockup_share"] == 1
+    assert all(c["model.length"] > 0 for c in checks.values())
+    metrics = json.loads((dst / "metrics" / "policy.json").read_text())
+    assert metrics["policy.registered_version"] == 1
+
+    import mlflow
+    import numpy as np
+
+    mlflow.set_tracking_uri(f"sqlite:///{dst / 'mlflow.db'}")
+    client = mlflow.MlflowClient()
+    version = client.get_model_version("reinvbc-policy", "1")
+    dyn = mlflow.search_runs(experiment_names=["reinvbc"], filter_string="tags.stage = 'train_dynamics'",
+                             output_format="list")[0]
+    assert version.tags["dynamics_run_id"] == dyn.info.run_id
+    assert version.tags["dataset_digest"] == dyn.data.tags["dataset_digest"]
+    run = client.get_run(version.run_id)
+    assert run.data.tags["stage"] == "train_policy"
+    history = client.get_metric_history(version.run_id, "policy.sim.score")
+    assert len(history) == 1
+    nested = mlflow.search_runs(experiment_names=["reinvbc"], filter_string="tags.seed = '3'", output_format="list")
+    assert [len(client.get_metric_history(nested[0].info.run_id, k)) for k in ("critic_loss", "sim.score")] == [2, 2]
+    window = np.zeros((3, 20, 18), np.float32)
+    window[..., 0] = 40.0
+    codes = mlflow.pyfunc.load_model("models:/reinvbc-policy/1").predict({"window": window})
+    assert np.array_equal(codes, policy.act(window)) and codes.shape == (3, 4)
     assert "up to date" in _sh(["dvc", "status"], dst, env).lower()  # the whole chain is reproduced
+
+    # every run of the stage is a new registered version
+    _sh(["dvc", "repro", "train_policy", "--force", "-s"], dst, env)
+    assert len(client.search_model_versions("name='reinvbc-policy'")) == 2

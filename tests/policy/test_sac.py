@@ -40,15 +40,24 @@ def test_soft_value_and_target_by_brute_force():
     assert torch.allclose(agent.soft_value(s, agent.q1_target, agent.q2_target), brute.detach(), atol=1e-4)
 
 
+def _bandit_reward(a: torch.Tensor, best: int) -> torch.Tensor:
+    """Per wheel 0.2 for the code of ``best``, and 0.2 more when front-left and front-right both match (a left/right
+    interaction): 1.0 only for ``best`` itself, within what the second-order critic can represent exactly."""
+    codes = torch.stack([(a // 4 ** i) % 4 for i in range(4)], -1)
+    target = torch.tensor([(best // 4 ** i) % 4 for i in range(4)])
+    match = codes == target
+    return 0.2 * match.sum(-1) + 0.2 * (match[:, 0] & match[:, 1])
+
+
 def _bandit(best: int, steps: int, fraction: float = 0.3):
-    """One-step episodes: reward 1 for the joint action ``best``, 0 otherwise; terminal."""
+    """One-step episodes (terminal), reward :func:`_bandit_reward`: uniquely best joint action ``best``."""
     torch.manual_seed(1)
     agent = SAC(2, SACParams(hidden=(64, 64), lr=3e-3, target_entropy_fraction=fraction, init_alpha=0.05))
     gen = torch.Generator().manual_seed(0)
     for _ in range(steps):
         s = torch.ones(512, 2)
         a = torch.randint(0, 256, (512,), generator=gen)
-        r = (a == best).float()
+        r = _bandit_reward(a, best)
         agent.update(s, a, r, s, torch.ones(512))
     return agent
 

@@ -1,0 +1,73 @@
+"""The true-environment check during training: the current policy, deterministic, in the simulator (the test
+car) on the three in-distribution scenarios, scored so that the best policy for the car can be kept.
+
+Score (lower is better, dimensionless): ``mean(distance / ideal distance) + lock-up share + max(0, deviation -
+1 deg)/deg`` over the checked episodes — the stopping distance relative to the friction limit, with a lock-up
+costing as much as doubling the distance and every degree of deviation beyond 1 deg as much again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.contract import OBS_CHANNELS, WHEEL_SPEED_CHANNELS, reward_terms
+from pipeline.dynamics.env import BRAKING_N
+from pipeline.policy.act import Policy, PolicyController
+from pipeline.sim.controllers import Controller, make_controller
+from pipeline.sim.runner import Trace, run_episodes
+from pipeline.sim.scenarios import IN_DISTRIBUTION, make_episode
+
+SHORT = {"high_adhesion_straight": "high", "low_adhesion_straight": "low", "split_friction_straight": "split"}
+
+
+@dataclass(frozen=True)
+class SimCheck:
+    """In-distribution scenarios at ``speed_kmh``, one episode per noise seed each."""
+
+    speed_kmh: float = 40.0
+    seeds: tuple[int, ...] = (1, 2)
+    scenarios: tuple[str, ...] = IN_DISTRIBUTION
+
+    def run(self, controller: Controller) -> dict[str, float]:
+        """``sim.distance_<surface>`` (m), ``sim.deviation_max`` (deg), ``sim.lockup_share``, ``sim.lock_time``
+        (s, mean per episode), ``sim.return`` (the contract's reward summed from brake onset to standstill on the
+        measured 50 Hz observations, mean per episode: the number the model return estimates) and
+        ``sim.score``."""
+        specs = [make_episode(n, self.speed_kmh, seed=s) for n in self.scenarios for s in self.seeds]
+        trace = run_episodes(specs, controller)
+        ms = trace.all_metrics()
+        k = len(self.seeds)
+        out = {f"sim.distance_{SHORT.get(n, n)}": float(np.mean([m.distance_m for m in ms[i * k:(i + 1) * k]]))
+               for i, n in enumerate(self.scenarios)}
+        dev = max(m.deviation_deg for m in ms)
+        lock = float(np.mean([m.lockup for m in ms]))
+        rel = float(np.mean([m.distance_m / s.ideal_distance_m() for m, s in zip(ms, specs, strict=True)]))
+        out |= {"sim.deviation_max": dev, "sim.lockup_share": lock,
+                "sim.lock_time": float(np.mean([m.lock_time_s for m in ms])),
+                "sim.return": float(np.mean([episode_return(trace, i) for i in range(len(specs))])),
+                "sim.score": rel + lock + max(0.0, dev - 1.0)}
+        return out
+
+    def policy(self, policy: Policy) -> dict[str, float]:
+        return self.run(PolicyController(policy))
+
+    def baseline(self, name: str) -> dict[str, float]:
+        """The same check for a named simulator controller (``rule``, ``no_control``, ``abs``)."""
+        return self.run(make_controller(name))
+
+
+def episode_return(trace: Trace, i: int) -> float:
+    """The contract's reward of episode ``i`` summed over the 50 Hz steps from brake onset until standstill."""
+    car = trace.sim_config.car
+    obs = trace.frames[i, :trace.n_frames[i]:2]  # 100 Hz frames -> the 50 Hz control grid
+    col = {c: obs[:, OBS_CHANNELS.index(c)] for c in ("v", "yaw_rate", "steer", "f_brake")}
+    onset = int(np.argmax(col["f_brake"] > BRAKING_N))
+    stopped = np.flatnonzero((col["v"] < 1.0) & (np.arange(len(obs)) > onset))
+    end = int(stopped[0]) if len(stopped) else len(obs) - 1
+    nxt = slice(onset + 1, end + 1)
+    w = np.stack([obs[nxt, OBS_CHANNELS.index(c)] for c in WHEEL_SPEED_CHANNELS], axis=1)
+    r = reward_terms(col["v"][nxt], col["yaw_rate"][nxt], col["steer"][nxt], w, car.steering_ratio,
+                     car.wheelbase_m)
+    return float(r["total"].sum())

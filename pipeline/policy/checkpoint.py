@@ -1,0 +1,50 @@
+"""Saving and loading a braking policy without pickle: actor weights and normalisation as tensors
+(``torch.load(weights_only=True)``) plus a JSON config (h, widths, provenance)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from pipeline.contract import OBS_CHANNELS
+from pipeline.fileio import atomic_path, read_artefact_config, write_json
+from pipeline.policy.act import Policy
+from pipeline.policy.nets import Actor
+
+WEIGHTS, CONFIG = "policy.pt", "config.json"
+FORMAT = "reinvbc-policy/1"
+
+
+def save(policy: Policy, folder: str | Path, hidden: tuple[int, ...], extra: dict | None = None) -> Path:
+    """``folder/policy.pt`` (actor weights, ``obs_mean``/``obs_std``) and ``folder/config.json``, atomically."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {f"actor.{k}": v.detach().cpu() for k, v in policy.actor.state_dict().items()}
+    state |= {"obs_mean": policy.obs_mean.detach().cpu(), "obs_std": policy.obs_std.detach().cpu()}
+    with atomic_path(folder / WEIGHTS) as tmp:
+        torch.save(state, tmp)
+    write_json(folder / CONFIG, {"format": FORMAT, "channels": list(OBS_CHANNELS), "h": policy.h,
+                                 "hidden": list(hidden), **(extra or {})})
+    return folder
+
+
+def load(folder: str | Path, device: str = "cpu") -> Policy:
+    """The policy saved in ``folder``; a config that does not fit the weights (or this code) is a clear error."""
+    folder = Path(folder)
+    doc = read_artefact_config(folder, (WEIGHTS, CONFIG), FORMAT, list(OBS_CHANNELS), "policy")
+    state = torch.load(folder / WEIGHTS, map_location=device, weights_only=True)
+    h = int(doc["h"])
+    actor = Actor(h * len(OBS_CHANNELS), tuple(doc["hidden"])).to(device)
+    try:
+        actor.load_state_dict({k.removeprefix("actor."): v for k, v in state.items() if k.startswith("actor.")})
+    except RuntimeError as exc:
+        raise ValueError(f"{folder}: the weights do not fit the saved config (h={h}, hidden={doc['hidden']}): "
+                         f"{str(exc).splitlines()[0]}") from None
+    return Policy(actor, state["obs_mean"], state["obs_std"], h)
+
+
+def read_config(folder: str | Path) -> dict:
+    """The policy's ``config.json`` (provenance: dynamics run, dataset digest, chosen iteration...)."""
+    return json.loads((Path(folder) / CONFIG).read_text())

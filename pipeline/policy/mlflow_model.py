@@ -1,0 +1,26 @@
+"""The braking policy as an MLflow pyfunc "model from code": weights and config are artefacts, nothing pickled.
+
+Input: ``window (B, h, 18)`` float32 observations in contract units (oldest first). Output: valve codes
+``(B, 4)`` int64 in wheel order fl, fr, rl, rr (contract action codes).
+"""
+
+from __future__ import annotations
+
+import mlflow
+import numpy as np
+
+
+class PolicyPyfunc(mlflow.pyfunc.PythonModel):
+    def load_context(self, context) -> None:
+        from pathlib import Path
+
+        from pipeline.policy.checkpoint import load
+
+        self.policy = load(Path(context.artifacts["policy_dir"]))
+
+    def predict(self, context, model_input, params=None) -> np.ndarray:
+        window = model_input["window"] if isinstance(model_input, dict) else model_input
+        return self.policy.act(np.asarray(window, dtype=np.float32))
+
+
+mlflow.models.set_model(PolicyPyfunc())

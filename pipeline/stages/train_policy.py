@@ -1,0 +1,194 @@
+"""Stage ``train_policy``: discrete SAC inside the learned dynamics model (paper Algorithm 1), checked on the
+simulated test car while it learns.
+
+Outputs ``data/policy/`` — the policy the stage selects (``policy.pt`` + ``config.json``; ``policy.output``
+says which: best simulator check or best model return), the other best in ``by_model_return/`` or
+``by_sim_check/``, ``learning_curves.csv`` (every window of every seed), ``learning_curves.png`` (mean +- SE
+across seeds), ``checks.json``/``checks.md`` (the selected policy and the baselines scored in the simulator and in
+the model, from the same starts) — and ``metrics/policy.json``. One MLflow run with a nested
+run per seed (per-window losses, temperature, entropy, reward terms, simulator checks), the selected policy as an
+MLflow pyfunc model registered as a new version of ``reinvbc-policy``.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import dataclasses
+import json
+import math
+import warnings
+from pathlib import Path
+
+import mlflow
+import numpy as np
+import torch
+
+from pipeline import tracking
+from pipeline.config import load_params, policy_config
+from pipeline.dataset import dataset_digest, read_manifest
+from pipeline.dynamics import checkpoint as dyn_checkpoint
+from pipeline.dynamics.data import load_split
+from pipeline.dynamics.env import ModelEnv
+from pipeline.fileio import atomic_dir, write_json
+from pipeline.policy import checkpoint
+from pipeline.policy.act import Policy
+from pipeline.policy.check import SimCheck
+from pipeline.policy.curves import CURVE_KEYS, plot_curves
+from pipeline.policy.model_check import controller_act, model_returns
+from pipeline.policy.train import train_policy
+from pipeline.sim.controllers import make_controller
+
+REGISTERED_MODEL = "reinvbc-policy"
+BASELINES = ("rule", "no_control", "abs")
+MODEL_CHECK_EPISODES = 256  #: model episodes per controller in the model-vs-simulator ranking
+
+
+def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/decoded",
+        dynamics: str | Path = "data/dynamics", out: str | Path = "data/policy",
+        metrics_path: str | Path = "metrics/policy.json") -> dict:
+    params = load_params(params_path)
+    cfg = policy_config(params)
+    torch.set_num_threads(cfg.threads)
+    device = cfg.resolved_device()
+    model = dyn_checkpoint.load(dynamics, device)
+    dyn_doc = json.loads((Path(dynamics) / dyn_checkpoint.CONFIG).read_text())
+    train_eps = load_split(decoded, "train")
+    digest = dataset_digest(read_manifest(decoded))
+    norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
+    check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds)
+    baselines = {name: check.baseline(name) for name in BASELINES}
+    provenance = {"dataset_digest": digest, "dynamics_run_id": dyn_doc.get("mlflow_run_id", "unknown")}
+
+    with tracking.stage_run("train_policy", {"policy": params.get("policy", {})},
+                            tags={**provenance, "device": device}) as parent, atomic_dir(out) as tmp:
+        rows, best = [], {}
+        for seed in cfg.seeds:
+            with mlflow.start_run(run_name=f"train_policy.seed{seed}", nested=True,
+                                  experiment_id=parent.info.experiment_id):
+                mlflow.set_tags({"stage": "train_policy", "seed": str(seed), **provenance})
+                env = ModelEnv(model, train_eps, model.cfg.h, cfg.train.envs, cfg.train.h_max, sample=cfg.model_sample,
+                               seed=seed, device=device, braking_starts=True)
+                tracker = BestTracker()
+
+                def log(iteration: int, rec: dict[str, float], policy: Policy, tracker=tracker) -> None:
+                    mlflow.log_metrics({k: v for k, v in rec.items() if k != "iteration"}, step=iteration)
+                    tracker.update(iteration, rec, policy)
+
+                _, records = train_policy(env, norm, cfg.steering_ratio, cfg.wheelbase_m,
+                                          dataclasses.replace(cfg.train, seed=seed), cfg.sac,
+                                          evaluate=check.policy, log=log)
+                rows += [{"seed": seed, **r} for r in records]
+                best[seed] = tracker
+        chosen_seed = min(best, key=lambda s: best[s].score(cfg.output))
+        chosen = best[chosen_seed]
+        other = "model" if cfg.output == "sim" else "sim"
+        extra = {**provenance, "seeds": list(cfg.seeds), "seed": chosen_seed, "selected_by": cfg.output,
+                 "steering_ratio": cfg.steering_ratio, "wheelbase_m": cfg.wheelbase_m}
+        checkpoint.save(chosen.policy(cfg.output), tmp, cfg.sac.hidden,
+                        {**extra, **chosen.summary(cfg.output)})
+        checkpoint.save(chosen.policy(other), tmp / f"by_{'model_return' if other == 'model' else 'sim_check'}",
+                        cfg.sac.hidden, {**extra, "selected_by": other, **chosen.summary(other)})
+        _write_rows(tmp / "learning_curves.csv", rows)
+        plot_curves(rows, tmp / "learning_curves.png", baselines)
+        final = checkpoint.load(tmp)
+        scores = {**baselines, "policy": check.policy(final)}
+        env = ModelEnv(model, train_eps, model.cfg.h, MODEL_CHECK_EPISODES, cfg.train.h_max, seed=0, device=device,
+                       braking_starts=True)
+        for name, act in _actors(final).items():
+            scores[name] |= model_returns(env, act, cfg.steering_ratio, cfg.wheelbase_m)
+        write_json(tmp / "checks.json", scores)
+        (tmp / "checks.md").write_text(checks_table(scores))
+        result = {f"{c}.{k}": v for c, res in scores.items() for k, v in res.items()}
+        result |= {"policy.iteration": chosen.summary(cfg.output)["iteration"]}
+        mlflow.log_metrics({k: v for k, v in result.items() if k.startswith("policy.")})
+        mlflow.log_metrics({f"baseline.{k}": v for k, v in result.items() if k.startswith(BASELINES)})
+        for f in ("learning_curves.csv", "learning_curves.png", "checks.json", "checks.md", "config.json"):
+            mlflow.log_artifact(str(tmp / f))
+        version = log_and_register(tmp, final, {**provenance, "selected_by": cfg.output,
+                                               "train_policy_run_id": parent.info.run_id})
+        result["policy.registered_version"] = float(version)
+    write_json(metrics_path, result)
+    return result
+
+
+class BestTracker:
+    """Keeps the best actor by simulator score (lower) and by model return (higher) while a seed trains."""
+
+    def __init__(self) -> None:
+        self.best: dict[str, tuple[float, dict, Policy | None]] = {"sim": (math.inf, {}, None),
+                                                                   "model": (math.inf, {}, None)}
+
+    def update(self, iteration: int, rec: dict[str, float], policy: Policy) -> None:
+        """Take a window's record; keep a frozen copy of ``policy`` when it is the best by either criterion."""
+        keys = {"sim": rec.get("sim.score", math.inf), "model": -rec.get("return", -math.inf)}
+        for which, score in keys.items():
+            if score < self.best[which][0]:
+                summary = {"iteration": iteration, "model_return": rec.get("return", float("nan")),
+                           "sim_score": rec.get("sim.score", float("nan"))}
+                self.best[which] = (score, summary, _frozen(policy))
+
+    def score(self, which: str) -> float:
+        return self.best[which][0]
+
+    def policy(self, which: str) -> Policy:
+        pol = self.best[which][2]
+        if pol is None:
+            raise RuntimeError(f"no policy was ever checked ({which}); is policy.eval_every > iterations?")
+        return pol
+
+    def summary(self, which: str) -> dict:
+        return self.best[which][1]
+
+
+def _actors(policy: Policy) -> dict:
+    """The baselines and ``policy`` as functions of the model's windows, for :func:`model_returns`."""
+    acts = {name: controller_act(make_controller(name)) for name in BASELINES}
+    acts["policy"] = lambda w: torch.as_tensor(policy.act(w.cpu()), device=w.device)
+    return acts
+
+
+def checks_table(scores: dict[str, dict[str, float]]) -> str:
+    """Markdown: each controller's simulator check (40 km/h, in-distribution) next to its return in the model."""
+    cols = [("sim.distance_high", "distance high (m)"), ("sim.distance_low", "distance low (m)"),
+            ("sim.distance_split", "distance split (m)"), ("sim.deviation_max", "max deviation (deg)"),
+            ("sim.lockup_share", "lock-up share"), ("sim.score", "sim score"), ("sim.return", "sim return"),
+            ("model.total", "model return"),
+            ("model.slip", "model slip term"), ("model.length", "model episode steps")]
+    out = ["| controller | " + " | ".join(c[1] for c in cols) + " |", "|---|" + "---|" * len(cols)]
+    for name, res in scores.items():
+        out.append(f"| {name} | " + " | ".join(f"{res.get(k, float('nan')):.3g}" for k, _ in cols) + " |")
+    return "\n".join(out) + "\n"
+
+
+def _frozen(policy: Policy) -> Policy:
+    return Policy(copy.deepcopy(policy.actor).cpu(), policy.obs_mean.cpu(), policy.obs_std.cpu(), policy.h)
+
+
+def _write_rows(path: Path, rows: list[dict]) -> None:
+    keys = ["seed", "iteration", *[k for k in CURVE_KEYS if any(k in r for r in rows)]]
+    keys += sorted({k for r in rows for k in r} - set(keys))
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, keys, restval="")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def log_and_register(folder: Path, policy: Policy, tags: dict[str, str]) -> int:
+    """Log the policy as a pyfunc model from code with a tensor signature; register a new version."""
+    from mlflow.models import infer_signature
+
+    example = np.zeros((1, policy.h, 18), np.float32)
+    signature = infer_signature({"window": example}, np.zeros((1, 4), np.int64))
+    code = Path(__file__).resolve().parents[1] / "policy" / "mlflow_model.py"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        info = mlflow.pyfunc.log_model(name="policy", python_model=str(code),
+                                       artifacts={"policy_dir": str(folder)}, signature=signature,
+                                       pip_requirements=["torch==2.13.0", "numpy"],
+                                       registered_model_name=REGISTERED_MODEL)
+    client = mlflow.MlflowClient()
+    version = int(info.registered_model_version)
+    for k, v in tags.items():
+        client.set_model_version_tag(REGISTERED_MODEL, str(version), k, str(v))
+    return version

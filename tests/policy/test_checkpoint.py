@@ -1,0 +1,60 @@
+"""The policy artefact: pickle-free round trip, clear errors, the simulator adapter."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.contract import OBS_CHANNELS
+from pipeline.policy import checkpoint
+from pipeline.policy.act import Policy, PolicyController
+from pipeline.policy.nets import Actor
+
+
+def _policy(h=4, hidden=(16,)):
+    torch.manual_seed(0)
+    return Policy(Actor(h * 18, hidden), torch.linspace(0, 10, 18), torch.linspace(1, 3, 18), h)
+
+
+def test_round_trip_acts_the_same_and_keeps_provenance(tmp_path):
+    pol = _policy()
+    checkpoint.save(pol, tmp_path / "p", (16,), {"dataset_digest": "abc"})
+    back = checkpoint.load(tmp_path / "p")
+    windows = torch.randn(64, 4, 18) * 20
+    assert np.array_equal(back.act(windows), pol.act(windows))
+    assert checkpoint.read_config(tmp_path / "p")["dataset_digest"] == "abc"
+    # the weights file holds tensors only: it loads with weights_only=True
+    state = torch.load(tmp_path / "p" / checkpoint.WEIGHTS, weights_only=True)
+    assert {"obs_mean", "obs_std"} <= set(state)
+    assert not list((tmp_path / "p").glob(".partial*"))
+
+
+def test_load_errors_say_what_is_wrong(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no policy"):
+        checkpoint.load(tmp_path)
+    checkpoint.save(_policy(), tmp_path, (16,))
+    doc = json.loads((tmp_path / checkpoint.CONFIG).read_text())
+    (tmp_path / checkpoint.CONFIG).write_text(json.dumps({**doc, "hidden": [32]}))
+    with pytest.raises(ValueError, match="do not fit"):
+        checkpoint.load(tmp_path)
+    (tmp_path / checkpoint.CONFIG).write_text(json.dumps({**doc, "channels": list(OBS_CHANNELS[::-1])}))
+    with pytest.raises(ValueError, match="channels"):
+        checkpoint.load(tmp_path)
+    (tmp_path / checkpoint.CONFIG).write_text(json.dumps({**doc, "format": "other/9"}))
+    with pytest.raises(ValueError, match="format"):
+        checkpoint.load(tmp_path)
+
+
+def test_controller_keeps_the_h_step_window_oldest_first():
+    pol = _policy()
+    seen = []
+    pol_act = pol.act
+    pol.act = lambda w: (seen.append(np.array(w)), pol_act(w))[1]
+    ctl = PolicyController(pol)
+    ctl.reset(np.arange(2, dtype=np.uint64))
+    for k in range(6):
+        codes = ctl.act(np.full((2, 18), float(k)))
+        assert codes.shape == (2, 4) and codes.dtype == np.int64 and ((codes >= 0) & (codes <= 3)).all()
+    assert seen[0][0, :, 0].tolist() == [0, 0, 0, 0]  # the first observation fills the window
+    assert seen[-1][0, :, 0].tolist() == [2, 3, 4, 5]

@@ -1,0 +1,117 @@
+"""The Algorithm-1 loop in a learned model, the best-policy bookkeeping, the simulator and model checks."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.dynamics.env import ModelEnv
+from pipeline.dynamics.model import DynamicsModel, ModelConfig
+from pipeline.dynamics.train import TrainParams, train
+from pipeline.policy.act import Policy
+from pipeline.policy.check import SimCheck
+from pipeline.policy.model_check import controller_act, model_returns
+from pipeline.policy.nets import Actor
+from pipeline.policy.sac import SACParams
+from pipeline.policy.train import PolicyTrainParams, train_policy
+from pipeline.sim.controllers import make_controller
+from pipeline.stages.train_policy import BestTracker, checks_table
+
+
+@pytest.fixture(scope="module")
+def model(episodes, norm):
+    torch.manual_seed(0)
+    m, _ = train(DynamicsModel(ModelConfig(20, 16, (16,), 0.0), norm), episodes[0],
+                 TrainParams(epochs=2, m=2, batch=32), progress=False)
+    return m
+
+
+def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episodes):
+    env = ModelEnv(model, episodes[0], 20, 8, h_max=30, braking_starts=True)
+    seen = []
+
+    def evaluate(policy):
+        seen.append(policy.act(np.zeros((2, 20, 18), np.float32)))
+        return {"sim.score": float(len(seen))}
+
+    norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
+    _, recs = train_policy(env, norm, 15.5, 2.68, PolicyTrainParams(envs=8, iterations=60, warmup_iterations=10,
+                                                                    h_max=30, eval_every=20, buffer=1024),
+                           SACParams(hidden=(16,), batch=16), evaluate, progress=False)
+    assert [r["iteration"] for r in recs] == [20, 40, 60]
+    assert [r["sim.score"] for r in recs] == [1.0, 2.0, 3.0]
+    assert all(c.shape == (2, 4) and ((c >= 0) & (c <= 3)).all() for c in seen)
+    for r in recs:
+        assert {"critic_loss", "actor_loss", "alpha", "entropy", "return", "length"} <= set(r)
+        assert r["return"] == pytest.approx(r["reward_speed"] + r["reward_yaw"] + r["reward_slip"], abs=1e-3)
+        assert 1 <= r["length"] <= 30 and r["reward_speed"] < 0 and r["reward_slip"] <= 0
+
+
+def test_best_tracker_keeps_frozen_copies_by_each_criterion():
+    torch.manual_seed(0)
+    actor = Actor(2 * 18, (8,))
+    pol = Policy(actor, torch.zeros(18), torch.ones(18), 2)
+    tracker = BestTracker()
+    x = torch.randn(5, 2, 18)
+    tracker.update(10, {"return": -50.0, "sim.score": 3.0}, pol)
+    first = pol.act(x)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(torch.randn_like(p))
+    tracker.update(20, {"return": -40.0, "sim.score": 5.0}, pol)  # better model return, worse car
+    assert tracker.summary("sim")["iteration"] == 10 and tracker.summary("model")["iteration"] == 20
+    assert np.array_equal(tracker.policy("sim").act(x), first)  # a copy, not the training actor
+    assert tracker.score("sim") == 3.0 and tracker.score("model") == 40.0
+    assert math.isinf(BestTracker().score("sim"))
+    with pytest.raises(RuntimeError, match="ever checked"):
+        BestTracker().policy("sim")
+
+
+def test_sim_check_scores_abs_above_the_locking_controllers():
+    check = SimCheck(seeds=(1,))
+    abs_, rule, none = (check.baseline(n) for n in ("abs", "rule", "no_control"))
+    assert abs_["sim.lockup_share"] == 0 and none["sim.lockup_share"] == 1
+    assert abs_["sim.score"] < rule["sim.score"] < none["sim.score"]
+    # no control locks every wheel: on high friction it stops later than the slip rule
+    assert none["sim.distance_high"] > rule["sim.distance_high"]
+    # the contract's reward on the car: locked wheels sit outside the slip band for the whole stop
+    assert none["sim.return"] < rule["sim.return"] < 0
+    high = SimCheck(seeds=(1,), scenarios=("high_adhesion_straight",))
+    assert high.baseline("no_control")["sim.return"] < high.baseline("abs")["sim.return"]
+
+
+def test_model_returns_follow_the_reward_and_the_controller(model, episodes):
+    env = ModelEnv(model, episodes[0], 20, 16, h_max=60, braking_starts=True)
+    a = model_returns(env, controller_act(make_controller("no_control")), 15.5, 2.68, seed=4)
+    b = model_returns(env, controller_act(make_controller("no_control")), 15.5, 2.68, seed=4)
+    assert a == b  # same seed, same starts, same episodes
+    assert a["model.total"] == pytest.approx(a["model.speed"] + a["model.yaw"] + a["model.slip"], abs=1e-3)
+    dump = model_returns(env, lambda w: torch.full((w.shape[0], 4), 2), 15.5, 2.68, seed=4)
+    assert dump != a and 1 <= dump["model.length"] <= 60
+    table = checks_table({"rule": {**a, "sim.score": 1.0}})
+    assert table.splitlines()[2].startswith("| rule | nan | nan | nan | nan | nan | 1 | ")
+
+
+def test_policy_params_are_validated_and_profiles_apply():
+    from pipeline.config import apply_profile, load_params, policy_config
+    from tests.conftest import ROOT
+
+    base = load_params(ROOT / "params.yaml")
+    cfg = policy_config(base)
+    assert cfg.sac.hidden == (256, 256) and cfg.sac.batch == 256 and cfg.output == "sim" and cfg.seeds
+    paper = policy_config(apply_profile(base, "paper", ROOT))
+    assert (paper.sac.gamma, paper.sac.tau, len(paper.seeds)) == (0.99, 0.005, 5)
+    for bad, msg in (({"flux": 1}, "flux"), ({"output": "best"}, "output"), ({"seeds": []}, "seed"),
+                     ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh")):
+        with pytest.raises(ValueError, match=msg):
+            policy_config({"policy": {**base["policy"], **bad}})
+
+
+def test_train_policy_cli_explains_itself(capsys):
+    from pipeline.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["train-policy", "--help"])
+    out = capsys.readouterr().out
+    assert "reinvbc-policy" in out and "--dynamics" in out
