@@ -1,0 +1,1 @@
+"""Closed-loop evaluation of braking controllers: result tables like the paper's, and the promotion gate."""
