@@ -68,6 +68,21 @@ stages:
       - metrics/policy.json:
           cache: false
 
+  evaluate:
+    cmd: reinvbc evaluate --params params.yaml --policy data/policy --out data/eval --metrics metrics/evaluate.json
+    deps:
+      - pipeline/evaluate
+      - pipeline/sim
+      - pipeline/stages/evaluate.py
+      - data/policy
+    params:
+      - evaluate
+    outs:
+      - data/eval
+    metrics:
+      - metrics/evaluate.json:
+          cache: false
+
 plots:
   - data/dynamics/horizon_errors.csv:
       x: step

@@ -82,3 +82,8 @@ policy:
   model_sample: false
   device: auto
   threads: 2
+evaluate:
+  repetitions: 5               # noise seeds per scenario and controller (paper: 5)
+  seed: 21
+  track: test_track            # test_track (asphalt / wet basalt) or hil_rig (concrete / ice)
+  max_deviation_deg: 1.5       # promotion gate: deviation in every scenario

@@ -15,6 +15,7 @@ Pipeline stages (run them all with `dvc repro`):
   decode      raw CAN logs + DBC + signal map -> validated 50 Hz Parquet episodes, manifest, quality report
   train-dynamics  the causal-graph GRU dynamics model (+ baselines), validated by full-episode roll-outs
   train-policy    discrete SAC in the learned model, checked in the simulator, registered in MLflow
+  evaluate    the policy vs abs / rule / no_control, in- and out-of-distribution; tables; promotion
 
 Tools:
   simulate    one braking run in the simulator: metrics, and optionally a CAN log and a plot
@@ -85,6 +86,14 @@ def _cmd_report(a: argparse.Namespace) -> int:
     if rep["partial_applications"]:
         print(f"{rep['partial_applications']} brake application(s) without standstill skipped")
     return 0 if q["status"] != "quarantined" else 1
+
+
+def _cmd_evaluate(a: argparse.Namespace) -> int:
+    from pipeline.stages import evaluate
+
+    decision = evaluate.run(a.params, a.policy, a.out, a.metrics, a.paper_tables)
+    print(decision["summary"])
+    return 0
 
 
 def _training_args(p: argparse.ArgumentParser, out: str, what: str, metrics: str) -> None:
@@ -249,6 +258,23 @@ def build_parser() -> argparse.ArgumentParser:
     _training_args(tp, "data/policy", "policy folder", "metrics/policy.json")
     tp.add_argument("--dynamics", default="data/dynamics", help="dynamics model folder (default: %(default)s)")
     tp.set_defaults(func=_cmd_train_policy)
+
+    ev = sub.add_parser("evaluate", help="closed-loop tests of the policy vs the baselines; promotion (DVC stage)",
+                        description="Brake the simulated test car with the policy of --policy, the production-style "
+                                    "abs, the rule policy and no control: in-distribution (40 km/h, three "
+                                    "straights) and out-of-distribution (the paper's 7 scenarios at their speeds), "
+                                    "evaluate.repetitions noise seeds each. Writes the paper-layout tables (with the "
+                                    "paper's figures in labelled columns when --paper-tables is given), aliases the "
+                                    "policy version 'challenger', and 'champion' only if it passes the safety gates "
+                                    "(no lock-up, deviation <= evaluate.max_deviation_deg everywhere) and its OOD "
+                                    "mean stopping efficiency is not below the champion's.")
+    ev.add_argument("--params", default="params.yaml", help="(default: %(default)s)")
+    ev.add_argument("--policy", default="data/policy", help="policy folder (default: %(default)s)")
+    ev.add_argument("--out", default="data/eval", help="(default: %(default)s)")
+    ev.add_argument("--metrics", default="metrics/evaluate.json", help="(default: %(default)s)")
+    ev.add_argument("--paper-tables", default="../shared/reference/paper-tables.csv",
+                    help="the paper's figures as CSV, shown beside ours (default: %(default)s; skipped if absent)")
+    ev.set_defaults(func=_cmd_evaluate)
 
     gr = sub.add_parser("graph", help="draw the causal graph of the dynamics model")
     gr.add_argument("--out", type=Path, default=Path("docs/causal_graph.png"))

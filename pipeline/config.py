@@ -197,3 +197,23 @@ def policy_config(params: dict) -> PolicyConfig:
     if cfg.train.iterations < 1 or cfg.train.envs < 1 or cfg.train.aug_low_kmh > cfg.train.aug_high_kmh:
         raise ValueError("params policy: need iterations >= 1, envs >= 1 and aug_low_kmh <= aug_high_kmh")
     return cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluateConfig:
+    """The ``evaluate`` stage: repetitions, seeds, track, the promotion gate."""
+
+    repetitions: int = 5  #: noise seeds per scenario and controller
+    seed: int = 21
+    track: str = "test_track"  #: test_track or hil_rig
+    max_deviation_deg: float = 1.5  #: safety gate, every scenario
+
+
+def evaluate_config(params: dict) -> EvaluateConfig:
+    """Validated ``evaluate`` section."""
+    from pipeline.sim.campaign import TRACKS
+
+    cfg = _build(EvaluateConfig, dict(params.get("evaluate") or {}), "params evaluate")
+    if cfg.repetitions < 1 or cfg.track not in TRACKS:
+        raise ValueError(f"params evaluate: need repetitions >= 1 and track in {sorted(TRACKS)}")
+    return cfg

@@ -74,3 +74,13 @@ def stage_run(stage: str, params: Mapping[str, Any], tags: Mapping[str, str] | N
         mlflow.set_tags({"stage": stage, "git_commit": git_commit(root), **(tags or {})})
         mlflow.log_params(flatten(params))
         yield run
+
+
+def alias_version(model: str, alias: str):
+    """The registered model version behind ``models:/<model>@<alias>``, or None when the alias is not set."""
+    from mlflow.exceptions import MlflowException
+
+    try:
+        return mlflow.MlflowClient().get_model_version_by_alias(model, alias)
+    except MlflowException:
+        return None

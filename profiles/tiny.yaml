@@ -23,3 +23,5 @@ policy:
   hidden: [32, 32]
   batch: 32
   check_seeds: [1]
+evaluate:
+  repetitions: 1

@@ -56,8 +56,10 @@ def score(results: Mapping[str, Sequence[Mapping[str, float]]], required: Sequen
 
 
 def decide(candidate: Mapping[str, Sequence[Mapping[str, float]]], required: Sequence[str],
-           champion_score: float | None = None, gates: Gates = Gates()) -> Decision:
-    """Whether ``candidate`` (scenario -> per-repetition metrics) may become champion, and why not."""
+           champion_score: float | None = None, gates: Gates = Gates(), score_on: Sequence[str] | None = None
+           ) -> Decision:
+    """Whether ``candidate`` (scenario -> per-repetition metrics) may become champion, and why not. The gates
+    apply to every ``required`` scenario; the score is taken over ``score_on`` (default: ``required``)."""
     reasons: list[str] = []
     if not required:
         reasons.append("no scenarios required: nothing to judge")
@@ -77,7 +79,7 @@ def decide(candidate: Mapping[str, Sequence[Mapping[str, float]]], required: Seq
         dev = max(r["deviation_deg"] for r in reps)
         if dev > gates.max_deviation_deg:
             reasons.append(f"{sc}: deviation {dev:.2f} deg > {gates.max_deviation_deg} deg")
-    s = score(candidate, required)
+    s = score(candidate, required if score_on is None else score_on)
     if not reasons and champion_score is not None:
         if not _valid(champion_score):
             reasons.append("the champion's score is not a number")

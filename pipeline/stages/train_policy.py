@@ -40,6 +40,7 @@ from pipeline.policy.train import train_policy
 from pipeline.sim.controllers import make_controller
 
 REGISTERED_MODEL = "reinvbc-policy"
+REGISTRY_FILE = "registry.json"  #: in data/policy: which registered version the folder holds
 BASELINES = ("rule", "no_control", "abs")
 MODEL_CHECK_EPISODES = 256  #: model episodes per controller in the model-vs-simulator ranking
 
@@ -108,6 +109,8 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         version = log_and_register(tmp, final, {**provenance, "selected_by": cfg.output,
                                                "train_policy_run_id": parent.info.run_id})
         result["policy.registered_version"] = float(version)
+        write_json(tmp / REGISTRY_FILE, {"name": REGISTERED_MODEL, "version": version,
+                                         "run_id": parent.info.run_id, **provenance})
     write_json(metrics_path, result)
     return result
 

@@ -182,8 +182,39 @@ def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
     window[..., 0] = 40.0
     codes = mlflow.pyfunc.load_model("models:/reinvbc-policy/1").predict({"window": window})
     assert np.array_equal(codes, policy.act(window)) and codes.shape == (3, 4)
-    assert "up to date" in _sh(["dvc", "status"], dst, env).lower()  # the whole chain is reproduced
+    assert "up to date" in _sh(["dvc", "status", "train_policy"], dst, env).lower()
 
     # every run of the stage is a new registered version
     _sh(["dvc", "repro", "train_policy", "--force", "-s"], dst, env)
     assert len(client.search_model_versions("name='reinvbc-policy'")) == 2
+
+
+def test_dvc_repro_evaluate_tiny_writes_tables_and_gates_the_policy(project):
+    dst, env = project
+    _sh(["dvc", "repro", "evaluate"], dst, env)
+    out = dst / "data" / "eval"
+    ood = (out / "out_of_distribution.md").read_text().splitlines()
+    assert len(ood) == 2 + 7 and "| policy distance (m) |" in ood[0] and "| no_control efficiency |" in ood[0]
+    assert len((out / "in_distribution.md").read_text().splitlines()) == 2 + 3
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["out_of_distribution"]["high_adhesion_straight"]) == {"policy", "abs", "rule", "no_control"}
+    assert results["out_of_distribution"]["high_adhesion_straight"]["abs"][0]["v0_kmh"] == pytest.approx(100, abs=1)
+    metrics = json.loads((dst / "metrics" / "evaluate.json").read_text())
+    assert metrics["in_distribution.low_adhesion_straight.abs.lockup"] == 0.0
+    assert metrics["in_distribution.high_adhesion_straight.no_control.lockup"] == 1.0
+    decision = json.loads((out / "promotion.json").read_text())
+
+    import mlflow
+
+    mlflow.set_tracking_uri(f"sqlite:///{dst / 'mlflow.db'}")
+    client = mlflow.MlflowClient()
+    newest = max(int(v.version) for v in client.search_model_versions("name='reinvbc-policy'"))
+    assert decision["version"] == newest
+    assert str(client.get_model_version_by_alias("reinvbc-policy", "challenger").version) == str(newest)
+    # a 60-iteration policy locks wheels: the gate keeps it from champion, with the reasons written down
+    assert not decision["promoted"] and any("lock-up" in r for r in decision["reasons"])
+    run = mlflow.search_runs(experiment_names=["reinvbc"], filter_string="tags.stage = 'evaluate'",
+                             output_format="list")[0]
+    assert run.data.tags["policy_version"] == str(newest) and run.data.tags["dataset_digest"]
+    assert run.data.metrics["promotion.promoted"] == 0.0
+    assert "up to date" in _sh(["dvc", "status"], dst, env).lower()  # the whole chain is reproduced
