@@ -28,7 +28,8 @@ from pipeline.sim.controllers import make_controller
 from pipeline.stages.train_policy import REGISTERED_MODEL, REGISTRY_FILE
 
 CONTROLLERS = ("policy", "abs", "rule", "no_control")
-METRICS = ("distance_m", "deviation_deg", "lock_time_s", "stopping_efficiency")
+METRICS = {"distance_m": "distance_m", "deviation_deg": "deviation_deg", "lock_time_s": "lock_time_s",
+           "stopping_efficiency": "efficiency"}  #: metric key -> summary (Cell) field
 SCORE_TAG = "ood_mean_efficiency"
 
 
@@ -58,24 +59,21 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
             write_text(tmp / f"{name}.md", markdown(cells, CONTROLLERS, speeds, paper if name == OUT_OF_DIST.name
                                                     else None))
             write_text(tmp / f"{name}.csv", csv_text(cells, speeds, paper if name == OUT_OF_DIST.name else None))
-            flat |= {f"{name}.{sc}.{c}.{k}": getattr(x, _CELL[k]) for sc, row in cells.items()
-                     for c, x in row.items() for k in METRICS} | {
-                f"{name}.{sc}.{c}.lockup": float(x.lockup) for sc, row in cells.items() for c, x in row.items()}
+            for sc, row in cells.items():
+                for c, x in row.items():
+                    flat |= {f"{name}.{sc}.{c}.{k}": getattr(x, field) for k, field in METRICS.items()}
+                    flat[f"{name}.{sc}.{c}.lockup"] = float(x.lockup)
         write_json(tmp / "results.json", {name: res for name, (_, res) in suites.items()})
         decision = promotion(suites, cfg, reg)
         write_json(tmp / "promotion.json", decision)
         write_text(tmp / "promotion.md", decision["summary"] + "\n")
-        mlflow.log_metrics({k.replace("@", "_"): v for k, v in flat.items()})
+        mlflow.log_metrics(flat)
         mlflow.log_metrics({"promotion.score": decision["score"], "promotion.promoted": float(decision["promoted"])})
         mlflow.set_tags({"promotion": "champion" if decision["promoted"] else "challenger"})
         mlflow.log_artifacts(str(tmp))
     write_json(metrics_path, flat | {"promotion.score": decision["score"],
                                      "promotion.promoted": float(decision["promoted"])})
     return decision
-
-
-_CELL = {"distance_m": "distance_m", "deviation_deg": "deviation_deg", "lock_time_s": "lock_time_s",
-         "stopping_efficiency": "efficiency"}
 
 
 def promotion(suites: dict[str, tuple[object, Results]], cfg, reg: dict) -> dict:
