@@ -41,12 +41,12 @@ def model_returns(env: ModelEnv, act: Callable[[torch.Tensor], torch.Tensor], st
 
 
 def controller_act(controller: Controller) -> Callable[[torch.Tensor], torch.Tensor]:
-    """A simulator controller acting on the newest observation of the model's windows."""
-    controller.reset(np.arange(1, dtype=np.uint64))
+    """A simulator controller acting on the newest observation of the model's windows (reset on first use, one
+    seed per row)."""
 
     def act(window: torch.Tensor) -> torch.Tensor:
         obs = window[:, -1].cpu().numpy()
-        if len(controller.seeds) != len(obs):
+        if len(getattr(controller, "seeds", ())) != len(obs):
             controller.reset(np.arange(len(obs), dtype=np.uint64))
         return torch.as_tensor(controller.act(obs), device=window.device)
 

@@ -97,7 +97,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         env = ModelEnv(model, train_eps, model.cfg.h, MODEL_CHECK_EPISODES, cfg.train.h_max, seed=0, device=device,
                        braking_starts=True)
         for name, act in _actors(final).items():
-            scores[name] |= model_returns(env, act, cfg.steering_ratio, cfg.wheelbase_m)
+            scores[name] = scores[name] | model_returns(env, act, cfg.steering_ratio, cfg.wheelbase_m)
         write_json(tmp / "checks.json", scores)
         (tmp / "checks.md").write_text(checks_table(scores))
         result = {f"{c}.{k}": v for c, res in scores.items() for k, v in res.items()}
