@@ -34,8 +34,9 @@ bench: install  ## benchmarks; figures go to bench/RESULTS.md by hand, with mach
 	$(BIN)/python bench/decode_throughput.py
 	$(BIN)/python bench/model_rollout.py
 
-docs: install  ## regenerate the README's figures
+docs: install  ## regenerate the README's figures and generated tables (after dvc repro)
 	$(BIN)/reinvbc graph --out docs/causal_graph.png
+	$(BIN)/reinvbc readme
 
 ui: install  ## MLflow UI on http://127.0.0.1:5000
 	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db --host 127.0.0.1 --port 5000

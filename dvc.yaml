@@ -25,7 +25,7 @@ stages:
       - pipeline/dataset.py
       - pipeline/stages/decode.py
       - data/dbc
-      - data/raw/${collect.campaign}
+      - data/raw                 # collect.campaign and decode.extra_campaigns (the iteration loop)
     params:
       - decode
     outs:
@@ -69,12 +69,19 @@ stages:
           cache: false
 
   evaluate:
-    cmd: reinvbc evaluate --params params.yaml --policy data/policy --out data/eval --metrics metrics/evaluate.json
+    cmd: >-
+      reinvbc evaluate --params params.yaml --policy data/policy --dynamics data/dynamics
+      --signals data/dbc/signals.yaml --out data/eval --metrics metrics/evaluate.json
     deps:
       - pipeline/evaluate
       - pipeline/sim
+      - pipeline/canbus
+      - pipeline/dynamics
+      - pipeline/plots.py
       - pipeline/stages/evaluate.py
+      - data/dbc
       - data/policy
+      - data/dynamics
     params:
       - evaluate
     outs:
@@ -110,3 +117,24 @@ plots:
         data/policy/learning_curves.csv: [critic_loss, actor_loss, alpha, entropy]
       title: SAC critic/actor loss, temperature, entropy
       x_label: iteration
+  - data/eval/robustness.csv:
+      template: bar_horizontal
+      x: distance_ratio
+      y: case
+      title: Robustness - policy distance / abs distance per variant and surface (1 = as abs)
+      x_label: policy / abs braking distance
+      y_label: variant / scenario
+  - data/eval/reality_gap.csv:
+      template: bar_horizontal
+      x: distance_gap_m
+      y: scenario
+      title: Reality gap - policy braking distance, test track minus HIL rig (m)
+      x_label: gap (m)
+      y_label: scenario
+  - data/eval/model_gap.csv:
+      template: bar_horizontal
+      x: distance_gap_m
+      y: scenario
+      title: Model-vs-car gap - the policy's stop in the learned model minus on the car (m)
+      x_label: gap (m)
+      y_label: scenario

@@ -28,6 +28,7 @@ decode:
   workers: 2                   # logs decoded in parallel
   val_share: 0.1667            # validation share for logs without a run sheet (hash-assigned)
   strict: false                # fail when any log is quarantined
+  extra_campaigns: []          # iteration loop: campaigns beside collect.campaign in data/raw (`reinvbc iterate`)
   limits:                      # quality gate: rates above these quarantine a log
     max_checksum_error_rate: 0.02
     max_counter_error_rate: 0.05
@@ -87,3 +88,8 @@ evaluate:
   seed: 21
   track: test_track            # test_track (asphalt / wet basalt) or hil_rig (concrete / ice)
   max_deviation_deg: 1.5       # promotion gate: deviation in every scenario
+  reality_gap: true            # the OOD suite on the other platform too (HIL rig vs test track)
+  model_gap: true              # the policy's episodes in the learned model, from the car's start windows
+  robustness: true             # in-distribution suite: mass +300 kg, mu -15/+15 %, delay 20/40 ms, noise x2
+  log_campaign: true           # the policy's in-distribution runs as raw CAN logs (data/eval/campaign)
+  log_format: blf

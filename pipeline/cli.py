@@ -15,9 +15,12 @@ Pipeline stages (run them all with `dvc repro`):
   decode      raw CAN logs + DBC + signal map -> validated 50 Hz Parquet episodes, manifest, quality report
   train-dynamics  the causal-graph GRU dynamics model (+ baselines), validated by full-episode roll-outs
   train-policy    discrete SAC in the learned model, checked in the simulator, registered in MLflow
-  evaluate    the policy vs abs / rule / no_control, in- and out-of-distribution; tables; promotion
+  evaluate    the policy vs abs / rule / no_control, in- and out-of-distribution; tables; gaps; robustness;
+              promotion; the policy's runs as a new raw campaign
 
 Tools:
+  readme      refresh the README's generated tables from data/ (after dvc repro)
+  iterate     add the evaluation's campaign to the next dataset (then `dvc repro` runs iteration 2)
   simulate    one braking run in the simulator: metrics, and optionally a CAN log and a plot
   report      braking report of one log: distance, deviation, lock-up, efficiency per stop, and a figure
   graph       draw the dynamics model's causal graph (PNG)
@@ -91,8 +94,25 @@ def _cmd_report(a: argparse.Namespace) -> int:
 def _cmd_evaluate(a: argparse.Namespace) -> int:
     from pipeline.stages import evaluate
 
-    decision = evaluate.run(a.params, a.policy, a.out, a.metrics, a.paper_tables)
+    decision = evaluate.run(a.params, a.policy, a.out, a.metrics, a.paper_tables, a.dynamics, a.signals)
     print(decision["summary"])
+    return 0
+
+
+def _cmd_readme(a: argparse.Namespace) -> int:
+    from pipeline.readme import update_readme
+
+    for src in update_readme(a.readme, a.root):
+        print(f"{a.readme}: refreshed {src}")
+    return 0
+
+
+def _cmd_iterate(a: argparse.Namespace) -> int:
+    from pipeline.evaluate.iteration import add_campaign
+
+    dest = add_campaign(a.campaign, a.raw, a.params, a.name, dvc=not a.no_dvc)
+    print(f"added {dest} (decode.extra_campaigns in {a.params}); `dvc repro` now decodes it with the base "
+          "campaign and retrains the dynamics model and the policy")
     return 0
 
 
@@ -274,7 +294,30 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--metrics", default="metrics/evaluate.json", help="(default: %(default)s)")
     ev.add_argument("--paper-tables", default="../shared/reference/paper-tables.csv",
                     help="the paper's figures as CSV, shown beside ours (default: %(default)s; skipped if absent)")
+    ev.add_argument("--dynamics", default="data/dynamics", help="dynamics model, for the model-vs-car gap "
+                    "(default: %(default)s)")
+    ev.add_argument("--signals", default="data/dbc/signals.yaml", help="signal map (names the DBC) for the "
+                    "evaluation campaign's CAN logs (default: %(default)s)")
     ev.set_defaults(func=_cmd_evaluate)
+
+    it = sub.add_parser("iterate", help="add the evaluation's campaign to the next dataset (the iteration loop)",
+                        description="Copy the policy's evaluation runs (raw CAN logs + run sheets written by the "
+                        "evaluate stage) into data/raw/<name>, put them under DVC (dvc add) and switch them on in "
+                        "params.yaml (decode.extra_campaigns), so that the next `dvc repro` decodes them with the "
+                        "base campaign and trains the next dynamics model and policy on both.")
+    it.add_argument("--campaign", default="data/eval/campaign", help="evaluation campaign (default: %(default)s)")
+    it.add_argument("--raw", default="data/raw", help="raw-log root (default: %(default)s)")
+    it.add_argument("--params", default="params.yaml", help="params file to switch (default: %(default)s)")
+    it.add_argument("--name", help="campaign folder name (default: the campaign's own, policy_v<version>)")
+    it.add_argument("--no-dvc", action="store_true", help="copy and switch only; do not run `dvc add`")
+    it.set_defaults(func=_cmd_iterate)
+
+    rd = sub.add_parser("readme", help="refresh the README's generated tables from the stage outputs",
+                        description="Replace every <!-- generated:FILE --> ... <!-- /generated --> block of the "
+                        "README by FILE's current text (the tables the stages wrote).")
+    rd.add_argument("--readme", default="README.md", help="(default: %(default)s)")
+    rd.add_argument("--root", default=".", help="where the FILE paths start (default: %(default)s)")
+    rd.set_defaults(func=_cmd_readme)
 
     gr = sub.add_parser("graph", help="draw the causal graph of the dynamics model")
     gr.add_argument("--out", type=Path, default=Path("docs/causal_graph.png"))

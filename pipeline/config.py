@@ -103,6 +103,7 @@ class DecodeConfig:
     workers: int = 2
     val_share: float = 1 / 6  #: validation share for logs without a run sheet
     strict: bool = False
+    extra_campaigns: tuple[str, ...] = ()  #: further campaign folders beside the first input (iteration loop)
 
     def as_params(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -121,6 +122,8 @@ def decode_config(params: dict) -> DecodeConfig:
     cfg = _build(DecodeConfig, {**sec, "params": prm}, "params decode")
     if cfg.workers < 1:
         raise ValueError("params decode.workers must be >= 1")
+    if any(not isinstance(c, str) or not c or "/" in c or c.startswith(".") for c in cfg.extra_campaigns):
+        raise ValueError("params decode.extra_campaigns: folder names under data/raw (no paths)")
     return cfg
 
 
@@ -207,6 +210,11 @@ class EvaluateConfig:
     seed: int = 21
     track: str = "test_track"  #: test_track or hil_rig
     max_deviation_deg: float = 1.5  #: safety gate, every scenario
+    reality_gap: bool = True  #: the OOD suite on the HIL rig too (paper Table sim_real_diff)
+    model_gap: bool = True  #: the policy's episodes in the learned model from the car's start windows
+    robustness: bool = True  #: the in-distribution suite under each variant of ROBUSTNESS (policy vs abs)
+    log_campaign: bool = True  #: write the policy's in-distribution runs as a raw campaign (iteration loop)
+    log_format: str = "blf"
 
 
 def evaluate_config(params: dict) -> EvaluateConfig:
@@ -216,4 +224,8 @@ def evaluate_config(params: dict) -> EvaluateConfig:
     cfg = _build(EvaluateConfig, dict(params.get("evaluate") or {}), "params evaluate")
     if cfg.repetitions < 1 or cfg.track not in TRACKS:
         raise ValueError(f"params evaluate: need repetitions >= 1 and track in {sorted(TRACKS)}")
+    from pipeline.canbus.logs import WRITE_FORMATS
+
+    if f".{cfg.log_format}" not in WRITE_FORMATS:
+        raise ValueError(f"params evaluate.log_format: one of {[f[1:] for f in WRITE_FORMATS]}")
     return cfg

@@ -55,3 +55,27 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
         fig.savefig(tmp, dpi=dpi, format="png")
     plt.close(fig)
     return path
+
+
+def suite_bars(cells: dict[str, dict], controllers: list[str], title: str, path: str | Path) -> Path:
+    """PNG like the paper's in-distribution bar chart: per scenario, each controller's braking distance (m) and
+    deviation (deg, log scale), mean with std error bars. ``cells[scenario][controller]`` has ``distance_m``,
+    ``distance_std``, ``deviation_deg``, ``deviation_std`` attributes (:class:`pipeline.evaluate.tables.Cell`)."""
+    scen = list(cells)
+    width = 0.8 / max(len(controllers), 1)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    x = np.arange(len(scen))
+    for k, c in enumerate(controllers):
+        get = lambda f, c=c: np.array([getattr(cells[s][c], f) if c in cells[s] else np.nan for s in scen])  # noqa: E731
+        off = x + (k - (len(controllers) - 1) / 2) * width
+        ax[0].bar(off, get("distance_m"), width, yerr=get("distance_std"), label=c, capsize=2)
+        dev = np.maximum(get("deviation_deg"), 1e-2)
+        ax[1].bar(off, dev, width, yerr=np.minimum(get("deviation_std"), dev * 0.99), capsize=2)
+    ax[1].set_yscale("log")
+    ax[0].set_ylabel("braking distance (m)")
+    ax[1].set_ylabel("braking deviation (°, log)")
+    for a in ax:
+        a.set_xticks(x, [s.replace("_", " ") for s in scen], fontsize=8)
+    ax[0].legend(fontsize=8)
+    fig.suptitle(title)
+    return save_figure(fig, path)

@@ -74,3 +74,18 @@ def test_report_prints_each_stop_and_draws_it(tmp_path, capsys):
     (stop,) = rep["applications"]
     assert stop["lockup"] and stop["deviation_deg"] > 10 and 0.5 < stop["stopping_efficiency"] < 1.0
     assert (tmp_path / "stop.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_readme_blocks_are_refreshed_from_the_files_they_name(tmp_path):
+    from pipeline.readme import update_readme
+
+    (tmp_path / "t.md").write_text("| a |\n|---|\n| 1 |\n")
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n<!-- generated:t.md -->\nold table\n<!-- /generated -->\nend\n")
+    assert main(["readme", "--readme", str(readme), "--root", str(tmp_path)]) == 0
+    assert readme.read_text() == "intro\n<!-- generated:t.md -->\n| a |\n|---|\n| 1 |\n<!-- /generated -->\nend\n"
+    assert update_readme(readme, tmp_path) == ["t.md"]  # idempotent
+    readme.write_text("<!-- generated:missing.md -->\n<!-- /generated -->\n")
+    assert main(["readme", "--readme", str(readme), "--root", str(tmp_path)]) == 2
+    readme.write_text("no blocks\n")
+    assert main(["readme", "--readme", str(readme), "--root", str(tmp_path)]) == 2

@@ -20,9 +20,21 @@ from pipeline.fileio import write_json
 
 def run(inputs: list[str | Path], cfg: DecodeConfig, out: str | Path, metrics_path: str | Path | None = None,
         track: bool = True, params_logged: dict | None = None) -> BuildResult:
-    """Decode every log under ``inputs`` into ``out``; returns the build result."""
+    """Decode every log under ``inputs`` into ``out``; returns the build result.
+
+    ``cfg.extra_campaigns`` adds campaign folders beside the first input (``data/raw/<name>``: the iteration
+    loop's evaluation campaigns). Log paths in the manifest are relative to the folders' common parent."""
+    inputs = [Path(i) for i in inputs]
+    for name in cfg.extra_campaigns:
+        folder = inputs[0].parent / name
+        if not folder.is_dir():
+            raise FileNotFoundError(f"decode.extra_campaigns names {name!r} but {folder} does not exist (add it "
+                                    "with `reinvbc iterate`, or `dvc pull` it)")
+        if folder not in inputs:
+            inputs.append(folder)
     logs = find_logs(inputs)
-    root = Path(inputs[0]).parent if len(inputs) == 1 and Path(inputs[0]).is_dir() else None
+    parents = {i.parent for i in inputs}
+    root = parents.pop() if len(parents) == 1 and all(i.is_dir() for i in inputs) else None
     result = build_dataset(logs, out, cfg.signals, cfg.dbc, cfg.params, workers=cfg.workers,
                            val_share=cfg.val_share, strict=cfg.strict, root=root)
     counts = result.counts()

@@ -217,4 +217,54 @@ def test_dvc_repro_evaluate_tiny_writes_tables_and_gates_the_policy(project):
                              output_format="list")[0]
     assert run.data.tags["policy_version"] == str(newest) and run.data.tags["dataset_digest"]
     assert run.data.metrics["promotion.promoted"] == 0.0
+    # the studies: reality gap (7 OOD scenarios), model-vs-car gap (10 scenarios x 2 starts), robustness sweep
+    assert len((out / "reality_gap.md").read_text().split("\n\n")[0].splitlines()) == 2 + 7
+    assert len((out / "model_gap.csv").read_text().splitlines()) == 1 + 2 * 10
+    assert len((out / "robustness.csv").read_text().splitlines()) == 1 + 7 * 3
+    assert metrics["robustness.delay_40ms/split_friction_straight.distance_ratio"] > 0
+    assert "reality_gap.high_adhesion_straight.distance_gap_m" in metrics
+    import pandas as pd
+
+    eps = pd.read_parquet(out / "episodes" / "out_of_distribution.parquet")
+    assert set(eps["controller"]) == {"policy", "abs", "rule", "no_control"} and eps["scenario"].nunique() == 7
+    assert len(list((out / "timeseries" / "in_distribution").glob("*.png"))) == 3 * 2
+    assert (out / "in_distribution.png").stat().st_size > 10_000
+    camp = json.loads((out / "campaign" / "campaign.json").read_text())
+    assert camp["campaign"] == f"policy_v{newest}" and len(camp["runs"]) == 3
+    plots = _sh(["dvc", "plots", "show", "--json"], dst, env)
+    assert "robustness.csv" in plots and "reality_gap.csv" in plots
     assert "up to date" in _sh(["dvc", "status"], dst, env).lower()  # the whole chain is reproduced
+
+
+def test_second_iteration_adds_the_policys_runs_and_retrains_the_chain(project):
+    """The paper's loop: the evaluation's runs join the dataset (reinvbc iterate), `dvc repro` decodes both
+    campaigns and retrains the dynamics model and the policy, and evaluates the next version."""
+    dst, env = project
+    import mlflow
+
+    mlflow.set_tracking_uri(f"sqlite:///{dst / 'mlflow.db'}")
+    client = mlflow.MlflowClient()
+    before = max(int(v.version) for v in client.search_model_versions("name='reinvbc-policy'"))
+    digest_before = json.loads((dst / "data" / "policy" / "registry.json").read_text())["dataset_digest"]
+    _sh(["reinvbc", "iterate"], dst, env)
+    name = f"policy_v{before}"
+    raw = dst / "data" / "raw"
+    assert (raw / f"{name}.dvc").is_file() and (raw / name / "campaign.json").is_file()
+    import yaml
+
+    assert yaml.safe_load((dst / "params.yaml").read_text())["decode"]["extra_campaigns"] == [name]
+    status = _sh(["dvc", "status"], dst, env)
+    assert "decode" in status and "changed deps" in status
+    _sh(["dvc", "repro"], dst, env)
+    import pandas as pd
+
+    man = pd.read_parquet(dst / "data" / "decoded" / "manifest.parquet")
+    assert set(man["campaign"]) == {"tiny", name} and (man["controller"] == f"reinvbc-policy/{before}").sum() == 3
+    assert json.loads((dst / "metrics" / "decode.json").read_text())["episodes"] == 8 + 3
+    reg = json.loads((dst / "data" / "policy" / "registry.json").read_text())
+    assert reg["version"] == before + 1 and reg["dataset_digest"] != digest_before
+    decision = json.loads((dst / "data" / "eval" / "promotion.json").read_text())
+    assert decision["version"] == before + 1
+    assert json.loads((dst / "data" / "eval" / "campaign" / "campaign.json").read_text())["campaign"] == \
+        f"policy_v{before + 1}"
+    assert "up to date" in _sh(["dvc", "status"], dst, env).lower()

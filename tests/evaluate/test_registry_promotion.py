@@ -6,14 +6,16 @@ import pytest
 
 from pipeline import tracking
 from pipeline.config import EvaluateConfig
-from pipeline.evaluate.suites import IN_DIST, OUT_OF_DIST
+from pipeline.evaluate.suites import IN_DIST, OUT_OF_DIST, SuiteRun
+from pipeline.evaluate.variants import TEST_TRACK_VARIANT
 from pipeline.stages.evaluate import SCORE_TAG, promotion
 from pipeline.stages.train_policy import REGISTERED_MODEL
 
 
 def _suites(eff, lock=False, dev=0.3):
     run = {"stopping_efficiency": eff, "deviation_deg": dev, "lockup": lock, "lock_time_s": 0.4 if lock else 0.0}
-    return {s.name: (s, {sc: {"policy": [dict(run), dict(run)]} for sc in s.scenarios}) for s in (IN_DIST, OUT_OF_DIST)}
+    return {s.name: SuiteRun(s, TEST_TRACK_VARIANT, 2, {sc: {"policy": [dict(run), dict(run)]} for sc in s.scenarios},
+                             {}) for s in (IN_DIST, OUT_OF_DIST)}
 
 
 @pytest.fixture
