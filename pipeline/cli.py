@@ -18,6 +18,11 @@ Pipeline stages (run them all with `dvc repro`):
   evaluate    the policy vs abs / rule / no_control, in- and out-of-distribution; tables; gaps; robustness;
               promotion; the policy's runs as a new raw campaign
 
+Deployment:
+  pull        registered policy (alias or version) -> verified bundle: TorchScript + ONNX, DBC, provenance
+  control     the bundle as the onboard controller on a python-can bus (socketcan, virtual, ...)
+  sil         software in the loop: simulator + HCU on a virtual bus, the controller answers; fault injection
+
 Tools:
   readme      refresh the README's generated tables from data/ (after dvc repro)
   iterate     add the evaluation's campaign to the next dataset (then `dvc repro` runs iteration 2)
@@ -96,6 +101,53 @@ def _cmd_evaluate(a: argparse.Namespace) -> int:
 
     decision = evaluate.run(a.params, a.policy, a.out, a.metrics, a.paper_tables, a.dynamics, a.signals)
     print(decision["summary"])
+    return 0
+
+
+def _cmd_pull(a: argparse.Namespace) -> int:
+    from pipeline.deploy.pull import pull
+
+    m = pull(a.out, None if a.version is not None else a.alias, a.version, a.decoded, a.signals, a.states)
+    p = m["provenance"]
+    print(f"{p['registered_model']} version {p['version']} ({', '.join(p['aliases']) or 'no alias'}) -> {a.out}: "
+          f"{m['parameters']} parameters; " + "; ".join(
+              f"{v['runtime']} equals torch on {v['n_states']} recorded states (max logit diff "
+              f"{v['max_logit_diff']:.1e})" for v in m["verification"]))
+    return 0
+
+
+def _cmd_control(a: argparse.Namespace) -> int:
+    import can
+
+    from pipeline.deploy.onboard import OnboardController
+
+    bus = can.Bus(interface=a.interface, channel=a.channel, receive_own_messages=False)
+    ctl = OnboardController(a.bundle, bus, a.runtime, a.log, a.recover_cycles)
+    try:
+        ctl.run(a.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        summary = ctl.close()
+        bus.shutdown()
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _cmd_sil(a: argparse.Namespace) -> int:
+    from pipeline.deploy.sil import Fault, run_sil
+    from pipeline.sim.campaign import TRACKS
+    from pipeline.sim.scenarios import make_episode
+
+    spec = make_episode(a.scenario, a.speed, TRACKS[a.track], seed=a.seed)
+    res = run_sil(a.bundle, spec, tuple(Fault.parse(f) for f in a.fault), a.runtime, a.log, a.realtime)
+    m, c = res["metrics"], res["controller"]
+    print(f"{a.scenario} at {spec.v0_kmh:g} km/h over the bus: {m['distance_m']:.2f} m, deviation "
+          f"{m['deviation_deg']:.2f} deg, lock-up {'yes' if m['lockup'] else 'no'}; controller {c['active_cycles']} "
+          f"active / {c['fallback_cycles']} fallback cycles, cycle p50/p99 {c['latency_p50_ms']:.2f}/"
+          f"{c['latency_p99_ms']:.2f} ms; HCU ABS {res['hcu_fallback_s']:.2f} s")
+    for e in c["events"]:
+        print(f"  t={e['t']:.2f} s -> {e['mode']}: {'; '.join(e['reasons'])}")
     return 0
 
 
@@ -311,6 +363,52 @@ def build_parser() -> argparse.ArgumentParser:
     it.add_argument("--name", help="campaign folder name (default: the campaign's own, policy_v<version>)")
     it.add_argument("--no-dvc", action="store_true", help="copy and switch only; do not run `dvc add`")
     it.set_defaults(func=_cmd_iterate)
+
+    pu = sub.add_parser("pull", help="registered policy -> verified deployment bundle (TorchScript, ONNX)",
+                        description="Fetch reinvbc-policy from the MLflow registry (by alias, default champion, or "
+                        "version), export it to TorchScript and ONNX, check both against the torch policy on "
+                        "recorded states from the decoded dataset, and write the bundle (exports, normalisation, "
+                        "DBC and signal map with SHA-256, provenance). Nothing is written if an export disagrees.")
+    pu.add_argument("--alias", default="champion", help="registry alias (default: %(default)s)")
+    pu.add_argument("--version", type=int, help="registry version number (instead of --alias)")
+    pu.add_argument("--out", required=True, help="bundle folder to write")
+    pu.add_argument("--decoded", default="data/decoded", help="recorded states to verify on (default: %(default)s)")
+    pu.add_argument("--signals", default="data/dbc/signals.yaml", help="signal map + DBC for the bundle "
+                    "(default: %(default)s)")
+    pu.add_argument("--states", type=int, default=4096, help="states to verify on (default: %(default)s)")
+    pu.set_defaults(func=_cmd_pull)
+
+    co = sub.add_parser("control", help="run a bundle as the onboard braking controller on a CAN bus",
+                        description="Receive the sensor frames, keep the h-step state on the 50 Hz grid, run the "
+                        "policy and send HCU_VALVE_CMD (counter + checksum) every 20 ms; watchdog to the safe mode "
+                        "(code 3 + Mode 2: the HCU's ABS) on stale signals, bad frames, invalid output or overrun. "
+                        "Linux virtual CAN: sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip "
+                        "link set up vcan0, then --interface socketcan --channel vcan0.")
+    co.add_argument("--bundle", required=True, help="bundle folder (from `reinvbc pull`)")
+    co.add_argument("--interface", default="socketcan", help="python-can interface (default: %(default)s)")
+    co.add_argument("--channel", default="vcan0", help="bus channel (default: %(default)s)")
+    co.add_argument("--runtime", default="onnx", choices=["onnx", "torchscript"], help="(default: %(default)s)")
+    co.add_argument("--log", help="BLF log of everything received and sent (+ <log>.events.json)")
+    co.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    co.add_argument("--recover-cycles", type=int, default=10, help="good cycles before leaving the safe mode "
+                    "(default: %(default)s)")
+    co.set_defaults(func=_cmd_control)
+
+    si = sub.add_parser("sil", help="software in the loop: the simulator on a virtual bus, the controller answers",
+                        description="One braking run: the simulator publishes its sensor frames on a python-can "
+                        "virtual bus and plays the HCU, the bundle's onboard controller answers over the bus. "
+                        "Faults: kind[:start[:end[:MSG+MSG]]] with kind drop, checksum, nan, silence, "
+                        "controller_dead (e.g. --fault drop:0.5:inf:WHEEL_SPEED_FRONT).")
+    si.add_argument("--bundle", required=True)
+    si.add_argument("--scenario", default="high_adhesion_straight", choices=sorted(CATALOGUE))
+    si.add_argument("--speed", type=float, default=40.0, help="km/h (default: %(default)s)")
+    si.add_argument("--track", default="test_track", choices=sorted(TRACKS))
+    si.add_argument("--seed", type=int, default=0)
+    si.add_argument("--fault", action="append", default=[], help="inject a fault (repeatable)")
+    si.add_argument("--runtime", default="onnx", choices=["onnx", "torchscript"])
+    si.add_argument("--realtime", action="store_true", help="controller in its own thread on the wall clock")
+    si.add_argument("--log", help="the controller's BLF log")
+    si.set_defaults(func=_cmd_sil)
 
     rd = sub.add_parser("readme", help="refresh the README's generated tables from the stage outputs",
                         description="Replace every <!-- generated:FILE --> ... <!-- /generated --> block of the "

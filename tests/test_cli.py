@@ -12,7 +12,7 @@ def test_help_lists_stages_and_tools(capsys):
         main(["--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    for word in ("collect", "simulate", "params", "dvc repro"):
+    for word in ("collect", "simulate", "params", "dvc repro", "iterate", "readme", "pull", "control", "sil"):
         assert word in out
 
 

@@ -60,6 +60,62 @@ def _clip(message: Message, values: dict[str, float]) -> dict[str, float]:
     return out
 
 
+class MessagePlan:
+    """One DBC message as the car sends it: period, phase, the channels it carries, its counter and checksum.
+
+    ``encode(n, frame, command)`` builds the payload of its ``n``-th transmission from the latest 10 ms sample
+    ``frame (18,)`` (contract order) and valve codes ``command (4,)`` — used for whole logs (:func:`encode_run`)
+    and for a live bus (the software-in-the-loop rig)."""
+
+    def __init__(self, db: Database, smap: SignalMap, name: str) -> None:
+        self.msg = db.get_message_by_name(name)
+        self.name = name
+        self.period = cycle_time_s(self.msg, default_s=SAMPLE_PERIOD)
+        self.phase = _phase(self.msg, self.period)
+        self.sources = [src for ch, src in smap.channels.items() if src.message == name
+                        and ch in (*OBS_CHANNELS, *ACTION_CHANNELS)]
+        self.integrity = smap.integrity.get(name)
+
+    def times(self, duration: float) -> np.ndarray:
+        """Send times (s from the run's start) up to ``duration``."""
+        return np.arange(self.phase, duration, self.period)
+
+    def encode(self, n: int, frame: np.ndarray, command: np.ndarray, extras: dict[str, float] | None = None
+               ) -> bytearray:
+        """The protected payload of transmission ``n``; ``extras`` holds unmapped values (``master_pressure``
+        MPa, ``valve_mode`` 0/1/2)."""
+        values = _default_values(self.msg, n)
+        for src in self.sources:
+            x = float(command[ACTION_CHANNELS.index(src.channel)]) if src.channel in ACTION_CHANNELS \
+                else float(frame[OBS_CHANNELS.index(src.channel)])
+            y, sign = src.from_channel(x)
+            values[src.signal] = y
+            if src.sign_signal:
+                values[src.sign_signal] = sign
+        _fill_status(self.name, values, frame, command, extras or {}, n)
+        integ = self.integrity
+        if integ and integ.counter:
+            values[integ.counter] = n % 16
+        if integ and integ.checksum:
+            values[integ.checksum] = 0
+        data = bytearray(self.msg.encode(_clip(self.msg, values), strict=False, padding=True))
+        if integ and integ.checksum:
+            protect(self.msg, integ.checksum, data)
+        return data
+
+    def corrupt(self, data: bytearray) -> bytearray:
+        """``data`` with its checksum byte flipped (a bus fault)."""
+        data[checksum_byte(self.msg.get_signal_by_name(self.integrity.checksum))] ^= 0x5A
+        return data
+
+
+def message_plans(db: Database, smap: SignalMap) -> list[MessagePlan]:
+    """Every message that carries a mapped channel, plus the HCU status page when the DBC has one (sorted)."""
+    names = sorted({src.message for ch, src in smap.channels.items() if ch in (*OBS_CHANNELS, *ACTION_CHANNELS)})
+    names += [STATUS_MESSAGE] if STATUS_MESSAGE in {m.name for m in db.messages} else []
+    return [MessagePlan(db, smap, n) for n in names]
+
+
 def encode_run(db: Database, smap: SignalMap, frames: np.ndarray, commands: np.ndarray, n_frames: int,
                extras: dict[str, np.ndarray] | None = None, start_time: float = 0.0,
                faults: BusFaults | None = None) -> list[can.Message]:
@@ -73,45 +129,20 @@ def encode_run(db: Database, smap: SignalMap, frames: np.ndarray, commands: np.n
     rng = np.random.default_rng(faults.seed)
     extras = extras or {}
     duration = n_frames * SAMPLE_PERIOD
-    names = [*OBS_CHANNELS, *ACTION_CHANNELS]
-    by_message: dict[str, list] = {}
-    for ch in names:
-        src = smap.channels.get(ch)
-        if src is not None:
-            by_message.setdefault(src.message, []).append(src)
-    message_names = sorted(by_message) + ([STATUS_MESSAGE] if STATUS_MESSAGE in {m.name for m in db.messages}
-                                           else [])
     out: list[tuple[float, int, bytes]] = []
-    for name in message_names:
-        msg = db.get_message_by_name(name)
-        period = cycle_time_s(msg, default_s=SAMPLE_PERIOD)
-        times = np.arange(_phase(msg, period), duration, period)
+    for plan in message_plans(db, smap):
+        times = plan.times(duration)
         jitter = rng.uniform(0.0, JITTER_S, len(times))
-        integ = smap.integrity.get(name)
         for n, t in enumerate(times):
             k = min(int(t / SAMPLE_PERIOD + 1e-9), n_frames - 1)
             kc = min(int(t / COMMAND_PERIOD + 1e-9), len(commands) - 1)
-            values = _default_values(msg, n)
-            for src in by_message.get(name, []):
-                x = float(commands[kc, ACTION_CHANNELS.index(src.channel)]) if src.channel in ACTION_CHANNELS \
-                    else float(frames[k, OBS_CHANNELS.index(src.channel)])
-                y, sign = src.from_channel(x)
-                values[src.signal] = y
-                if src.sign_signal:
-                    values[src.sign_signal] = sign
-            _fill_status(name, values, frames[k], commands[kc], extras, k, n)
-            if integ and integ.counter:
-                values[integ.counter] = n % 16
-            if integ and integ.checksum:
-                values[integ.checksum] = 0
-            data = bytearray(msg.encode(_clip(msg, values), strict=False, padding=True))
-            if integ and integ.checksum:
-                protect(msg, integ.checksum, data)
-                if faults.bad_checksum and rng.random() < faults.bad_checksum:
-                    data[checksum_byte(msg.get_signal_by_name(integ.checksum))] ^= 0x5A
+            data = plan.encode(n, frames[k], commands[kc], {key: float(x[k]) for key, x in extras.items()})
+            if plan.integrity and plan.integrity.checksum and faults.bad_checksum \
+                    and rng.random() < faults.bad_checksum:
+                plan.corrupt(data)
             if faults.drop and rng.random() < faults.drop:
                 continue
-            out.append((t + jitter[n], msg.frame_id, bytes(data)))
+            out.append((t + jitter[n], plan.msg.frame_id, bytes(data)))
     out.sort(key=lambda r: r[0])
     return [can.Message(timestamp=float(start_time + t), arbitration_id=fid, is_extended_id=False, data=d, channel=0)
             for t, fid, d in out]
@@ -130,14 +161,14 @@ def _default_values(msg: Message, n: int) -> dict[str, float]:
 
 
 def _fill_status(name: str, values: dict[str, float], obs: np.ndarray, cmd: np.ndarray,
-                 extras: dict[str, np.ndarray], k: int, n: int) -> None:
+                 extras: dict[str, float], n: int) -> None:
     """Unmapped signals with physical meaning: qualifiers, brake light, master pressure, HCU status pages."""
     f_brake = obs[OBS_CHANNELS.index("f_brake")]
     fills = {
         "GndSpd_Valid": 1,
         "BrkLightSw": int(f_brake > 10.0),
-        "MasterCylPress": float(extras["master_pressure"][k]) if "master_pressure" in extras else 0.0,
-        "ValveCmd_Mode": int(np.any(cmd != 3)),
+        "MasterCylPress": float(extras.get("master_pressure", 0.0)),
+        "ValveCmd_Mode": int(extras.get("valve_mode", np.any(cmd != 3))),  # 0 passive, 1 active, 2 fallback
         "PumpMotorOn": int(np.any(cmd == 2)),
         "ValveTemp": 35.0,
         "SupplyVoltage": 13.8,

@@ -55,9 +55,11 @@ class Trace:
 
 
 def run_episodes(specs: list[EpisodeSpec], controller: Controller, config: SimConfig | None = None,
-                 t_max: float = T_MAX_S, post_roll: float = POST_ROLL_S, record: bool = True) -> Trace:
-    """Simulate ``specs`` in one batch with ``controller`` in the loop until every car stopped (+ post-roll)."""
-    sim = BrakingSim(config)
+                 t_max: float = T_MAX_S, post_roll: float = POST_ROLL_S, record: bool = True,
+                 sim: BrakingSim | None = None) -> Trace:
+    """Simulate ``specs`` in one batch with ``controller`` in the loop until every car stopped (+ post-roll).
+    ``sim``: an existing simulator to run (a controller that must see it, e.g. the SIL rig; ``config`` unused)."""
+    sim = sim or BrakingSim(config)
     obs = sim.reset(specs, record=record)
     controller.reset(sim.seeds)
     stop_t = np.full(len(specs), np.inf)

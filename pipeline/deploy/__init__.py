@@ -1,0 +1,1 @@
+"""Deployment: registered policy -> verified bundle (TorchScript, ONNX) -> onboard controller on a CAN bus."""

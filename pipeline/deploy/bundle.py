@@ -1,0 +1,182 @@
+"""The deployment bundle: the policy exported to TorchScript and ONNX, verified against the torch policy.
+
+A bundle folder holds ``policy.ts`` (TorchScript) and ``policy.onnx`` (ONNX opset 17), both mapping
+``window (B, h, 18)`` float32 observations in contract units (oldest first; the normalisation is inside the
+graph) to ``logits (B, 4, 4)`` and ``codes (B, 4)`` int64 (wheel order fl, fr, rl, rr; contract valve codes);
+``normalisation.json`` (mean and std per step and channel, for anyone reimplementing it on a microcontroller);
+the DBC and the signal map the controller decodes with; and ``bundle.json`` — h, channels, action codes,
+SHA-256 of every file, provenance (registry version, MLflow run ids, dataset digest, git commit) and the
+verification: on ``n`` recorded states the exports' codes must equal the torch policy's on every state and their
+logits differ by at most ``LOGIT_TOLERANCE``; otherwise no bundle is written.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from pipeline.canbus.dbc import file_sha256
+from pipeline.contract import OBS_CHANNELS, WHEELS, Valve
+from pipeline.fileio import atomic_dir, write_json
+from pipeline.policy.act import Policy
+
+FORMAT = "reinvbc-bundle/1"
+MANIFEST = "bundle.json"
+TORCHSCRIPT, ONNX = "policy.ts", "policy.onnx"
+LOGIT_TOLERANCE = 1e-3  #: largest |logit difference| accepted (float32 rounding of another runtime; codes must agree)
+OPSET = 17
+
+
+class PolicyGraph(nn.Module):
+    """The exported computation: normalise, flatten, actor, argmax per wheel."""
+
+    def __init__(self, policy: Policy) -> None:
+        super().__init__()
+        self.actor = policy.actor
+        self.register_buffer("mean", policy.obs_mean.detach().clone().float())
+        self.register_buffer("std", policy.obs_std.detach().clone().float())
+
+    def forward(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logits = self.actor(((window - self.mean) / self.std).flatten(1))
+        return logits, logits.argmax(-1)
+
+
+def export_torchscript(policy: Policy, path: Path) -> None:
+    graph = PolicyGraph(policy).eval()
+    with torch.no_grad():
+        torch.jit.save(torch.jit.trace(graph, torch.zeros(2, policy.h, len(OBS_CHANNELS))), str(path))
+
+
+def export_onnx(policy: Policy, path: Path) -> None:
+    graph = PolicyGraph(policy).eval()
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(graph, (torch.zeros(2, policy.h, len(OBS_CHANNELS)),), str(path), dynamo=False,
+                          input_names=["window"], output_names=["logits", "codes"], opset_version=OPSET,
+                          dynamic_axes={"window": {0: "batch"}, "logits": {0: "batch"}, "codes": {0: "batch"}})
+
+
+class Runtime:
+    """A loaded export: ``logits(window)`` and ``act(window)`` on numpy arrays ``(B, h, 18)`` float32."""
+
+    kind: str
+
+    def logits(self, window: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def act(self, window: np.ndarray) -> np.ndarray:
+        return self.logits(window).argmax(-1).astype(np.int64)
+
+
+class TorchScriptRuntime(Runtime):
+    kind = "torchscript"
+
+    def __init__(self, path: Path, threads: int = 1) -> None:
+        torch.set_num_threads(threads)
+        self.module = torch.jit.load(str(path)).eval()
+
+    @torch.no_grad()
+    def logits(self, window: np.ndarray) -> np.ndarray:
+        return self.module(torch.from_numpy(np.ascontiguousarray(window, dtype=np.float32)))[0].numpy()
+
+
+class OnnxRuntime(Runtime):
+    kind = "onnx"
+
+    def __init__(self, path: Path, threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = opts.inter_op_num_threads = threads
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+    def logits(self, window: np.ndarray) -> np.ndarray:
+        return self.session.run(["logits"], {"window": np.ascontiguousarray(window, dtype=np.float32)})[0]
+
+
+RUNTIMES = {"onnx": (OnnxRuntime, ONNX), "torchscript": (TorchScriptRuntime, TORCHSCRIPT)}
+
+
+@dataclass(frozen=True)
+class Verification:
+    """How an export compares with the torch policy on the same states."""
+
+    runtime: str
+    n_states: int
+    code_agreement: float  #: share of states with all four codes equal
+    max_logit_diff: float
+
+    @property
+    def ok(self) -> bool:
+        return self.code_agreement == 1.0 and self.max_logit_diff <= LOGIT_TOLERANCE
+
+
+def verify(policy: Policy, runtime: Runtime, states: np.ndarray) -> Verification:
+    """Codes and logits of ``runtime`` vs the torch policy on ``states (N, h, 18)``."""
+    with torch.no_grad():
+        ref = policy.actor(policy.state(torch.as_tensor(states, dtype=torch.float32))).numpy()
+    got = runtime.logits(states)
+    agree = float(np.mean(np.all(got.argmax(-1) == ref.argmax(-1), axis=1)))
+    return Verification(runtime.kind, len(states), agree, float(np.max(np.abs(got - ref))))
+
+
+def write_bundle(policy: Policy, out: str | Path, states: np.ndarray, dbc: Path, signals: Path,
+                 provenance: dict) -> dict:
+    """Export, verify on ``states`` and write the bundle atomically; raises ``ValueError`` (and writes nothing)
+    when an export disagrees with the torch policy."""
+    if states.ndim != 3 or states.shape[1:] != (policy.h, len(OBS_CHANNELS)):
+        raise ValueError(f"verification states must be (N, {policy.h}, {len(OBS_CHANNELS)}), got {states.shape}")
+    with atomic_dir(out) as tmp:
+        export_torchscript(policy, tmp / TORCHSCRIPT)
+        export_onnx(policy, tmp / ONNX)
+        checks = [verify(policy, cls(tmp / name), states) for cls, name in RUNTIMES.values()]
+        bad = [c for c in checks if not c.ok]
+        if bad:
+            raise ValueError("refusing to write the bundle: " + "; ".join(
+                f"{c.runtime} agrees on {c.code_agreement:.4%} of {c.n_states} states, max logit difference "
+                f"{c.max_logit_diff:.2e} (tolerance {LOGIT_TOLERANCE:g})" for c in bad))
+        write_json(tmp / "normalisation.json", {"channels": list(OBS_CHANNELS), "h": policy.h,
+                                                "mean": policy.obs_mean.tolist(), "std": policy.obs_std.tolist()})
+        shutil.copy2(dbc, tmp / dbc.name)
+        shutil.copy2(signals, tmp / signals.name)
+        files = sorted(p.name for p in tmp.iterdir())
+        manifest = {
+            "format": FORMAT, "h": policy.h, "channels": list(OBS_CHANNELS), "wheels": list(WHEELS),
+            "valve_codes": {v.name.lower(): int(v) for v in Valve}, "dt_control_s": 0.02,
+            "inputs": {"window": ["batch", policy.h, len(OBS_CHANNELS)]}, "outputs": {"logits": ["batch", 4, 4],
+                                                                                       "codes": ["batch", 4]},
+            "dbc": dbc.name, "signal_map": signals.name,
+            "parameters": int(sum(p.numel() for p in policy.actor.parameters())),
+            "sha256": {f: file_sha256(tmp / f) for f in files},
+            "verification": [{**c.__dict__, "ok": c.ok} for c in checks], "logit_tolerance": LOGIT_TOLERANCE,
+            "provenance": provenance,
+        }
+        write_json(tmp / MANIFEST, manifest)
+    return manifest
+
+
+def load_bundle(folder: str | Path, runtime: str = "onnx", threads: int = 1) -> tuple[dict, Runtime]:
+    """The manifest and a runtime of a bundle; files whose SHA-256 differ from the manifest are refused."""
+    folder = Path(folder)
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise FileNotFoundError(f"no bundle at {folder} (missing {MANIFEST}); make one with `reinvbc pull`")
+    manifest = json.loads(path.read_text())
+    if manifest.get("format") != FORMAT:
+        raise ValueError(f"{path}: format {manifest.get('format')!r}, expected {FORMAT!r}")
+    if manifest["channels"] != list(OBS_CHANNELS):
+        raise ValueError(f"{folder}: the bundle's channels differ from this code's data contract")
+    for name, sha in manifest["sha256"].items():
+        if file_sha256(folder / name) != sha:
+            raise ValueError(f"{folder / name}: SHA-256 differs from {MANIFEST}; the bundle was modified")
+    if runtime not in RUNTIMES:
+        raise ValueError(f"runtime must be one of {sorted(RUNTIMES)}")
+    cls, name = RUNTIMES[runtime]
+    return manifest, cls(folder / name, threads)

@@ -1,0 +1,122 @@
+"""``reinvbc control``: the bundle's policy as the car's onboard braking controller on a python-can bus.
+
+Every 20 ms cycle: take the frames received since the last cycle (checked and decoded by
+:class:`~pipeline.deploy.frames.LiveDecoder`), form the observation of the 18 contract channels (each the latest
+accepted value: the zero-order hold the training data was decoded with), push it into the h-step window, run the
+policy, and send the HCU valve-command frame (codes, mode, counter, checksum). The watchdog
+(:mod:`pipeline.deploy.watchdog`) decides per cycle between the policy and the safe mode. Everything received
+and sent goes to a BLF log; mode changes and their reasons to ``<log>.events.json``; the cycle times to
+``latency`` (s, frame-in to command-out of each cycle).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+from pipeline.canbus.build import decode_context
+from pipeline.contract import DT_CONTROL, N_VALVE_CODES, OBS_CHANNELS, WHEELS, Valve
+from pipeline.deploy.bundle import load_bundle
+from pipeline.deploy.frames import MODE_ACTIVE, MODE_FALLBACK, CommandEncoder, LiveDecoder
+from pipeline.deploy.watchdog import ACTIVE, Watchdog
+from pipeline.fileio import temp_path, write_json
+
+STALE_CYCLES = 2  #: a channel whose latest accepted frame is older than this many cycles (+ 5 ms) is stale
+SAFE_CODES = np.full(len(WHEELS), int(Valve.NO_CONTROL), dtype=np.int64)
+
+
+class OnboardController:
+    """The controller's state between cycles; ``cycle(now)`` runs one 20 ms cycle on ``bus``."""
+
+    def __init__(self, bundle: str | Path, bus: can.BusABC, runtime: str = "onnx", log: str | Path | None = None,
+                 recover_cycles: int = 10, budget_s: float = DT_CONTROL) -> None:
+        self.manifest, self.runtime = load_bundle(bundle, runtime)
+        folder = Path(bundle)
+        db, smap, _, _ = decode_context(str(folder / self.manifest["dbc"]), str(folder / self.manifest["signal_map"]))
+        self.bus, self.h, self.budget_s = bus, int(self.manifest["h"]), budget_s
+        self.decoder = LiveDecoder(db, smap, OBS_CHANNELS)
+        self.encoder = CommandEncoder(db, smap)
+        self.watchdog = Watchdog(recover_cycles)
+        self.window: np.ndarray | None = None
+        self.n = 0
+        self.overrun = False
+        self.latency: list[float] = []
+        self.modes: list[str] = []
+        self.log_path = Path(log) if log else None
+        self._writer = None
+        if self.log_path:  # written under a hidden temp name, renamed when closed: never a partial log
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
+            self._tmp_log = temp_path(self.log_path)
+            self._writer = can.BLFWriter(str(self._tmp_log))
+
+    def _faults(self, now: float) -> list[str]:
+        faults = self.decoder.take_faults()
+        stale = np.flatnonzero(now - self.decoder.times > STALE_CYCLES * DT_CONTROL + 0.005)
+        if len(stale):
+            faults.append("stale: " + ", ".join(OBS_CHANNELS[i] for i in stale))
+        if self.overrun:
+            faults.append("previous cycle overran its budget")
+        return faults
+
+    def cycle(self, now: float) -> can.Message:
+        """Drain the bus, decide, send and return the command frame of the cycle at ``now`` (s, bus time)."""
+        t0 = time.perf_counter()
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self.decoder.feed(msg)
+            if self._writer:
+                self._writer.on_message_received(msg)
+        faults = self._faults(now)
+        obs = self.decoder.values.astype(np.float32)
+        if self.window is None and np.all(np.isfinite(obs)):
+            self.window = np.repeat(obs[None], self.h, axis=0)
+        elif self.window is not None:
+            self.window = np.concatenate([self.window[1:], obs[None]])
+        codes = SAFE_CODES
+        if self.window is None:
+            faults.append("no complete observation yet")
+        elif not faults:
+            logits = self.runtime.logits(self.window[None])
+            codes = logits.argmax(-1)[0].astype(np.int64)
+            if not np.all(np.isfinite(logits)) or codes.min() < 0 or codes.max() >= N_VALVE_CODES:
+                faults.append("policy output invalid")
+        mode = self.watchdog.step(self.n, now, faults)
+        if mode != ACTIVE:
+            codes = SAFE_CODES
+        frame = self.encoder.frame(codes, MODE_ACTIVE if mode == ACTIVE else MODE_FALLBACK, now)
+        self.bus.send(frame)
+        if self._writer:
+            self._writer.on_message_received(frame)
+        took = time.perf_counter() - t0
+        self.overrun = took > self.budget_s
+        self.latency.append(took)
+        self.modes.append(mode)
+        self.n += 1
+        return frame
+
+    def run(self, duration_s: float | None = None, clock=time.monotonic, stop=None) -> None:
+        """Real time: one cycle every 20 ms of ``clock`` until ``duration_s`` or ``stop.is_set()``."""
+        start = clock()
+        k = 0
+        while (duration_s is None or k * DT_CONTROL < duration_s) and not (stop and stop.is_set()):
+            wait = start + k * DT_CONTROL - clock()
+            if wait > 0:
+                time.sleep(wait)
+            self.cycle(time.time())
+            k += 1
+
+    def close(self) -> dict:
+        """Finish the logs (atomically) and return a summary: cycles, modes, transitions, latency p50/p99."""
+        summary = {"cycles": self.n, "active_cycles": self.modes.count(ACTIVE),
+                   "fallback_cycles": self.n - self.modes.count(ACTIVE), "events": self.watchdog.events,
+                   "latency_p50_ms": float(np.percentile(self.latency, 50) * 1e3) if self.latency else None,
+                   "latency_p99_ms": float(np.percentile(self.latency, 99) * 1e3) if self.latency else None}
+        if self._writer:
+            self._writer.stop()
+            os.replace(self._tmp_log, self.log_path)
+            self._writer = None
+            write_json(self.log_path.with_name(self.log_path.name + ".events.json"), summary)
+        return summary

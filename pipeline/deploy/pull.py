@@ -1,0 +1,77 @@
+"""``reinvbc pull``: a registered policy version (by alias or number) from the MLflow registry to a verified
+deployment bundle, with the states it is verified on taken from recorded data (the decoded dataset).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import mlflow
+import numpy as np
+
+from pipeline import tracking
+from pipeline.canbus.signalmap import load_signal_map
+from pipeline.deploy.bundle import write_bundle
+from pipeline.policy import checkpoint
+from pipeline.stages.train_policy import REGISTERED_MODEL
+
+VERIFY_STATES = 4096  #: recorded states the exports are checked on
+
+
+def resolve(alias: str | None = None, version: int | None = None, name: str = REGISTERED_MODEL):
+    """The registry entry of ``name`` at ``alias`` or ``version`` (clear errors when there is none)."""
+    client = mlflow.MlflowClient()
+    if (alias is None) == (version is None):
+        raise ValueError("give exactly one of --alias and --version")
+    try:
+        return client.get_model_version_by_alias(name, alias) if alias else client.get_model_version(name,
+                                                                                                      str(version))
+    except mlflow.exceptions.MlflowException as exc:
+        what = f"alias {alias!r}" if alias else f"version {version}"
+        raise ValueError(f"the registry has no {name} {what} ({str(exc).splitlines()[0]})") from None
+
+
+def recorded_states(decoded: str | Path, h: int, n: int = VERIFY_STATES, seed: int = 0) -> np.ndarray:
+    """``n`` h-step windows ``(n, h, 18)`` of recorded observations from every split of a decoded dataset."""
+    from pipeline.dataset import read_manifest
+    from pipeline.dynamics.data import load_split
+
+    splits = sorted(set(read_manifest(decoded)["split"]))
+    eps = [load_split(decoded, s) for s in splits]
+    rng = np.random.default_rng(seed)
+    pool = [(e, i, t) for e in eps for i in range(len(e)) for t in range(h - 1, int(e.length[i]))]
+    if not pool:
+        raise ValueError(f"{decoded}: no episode is {h} samples long")
+    pick = rng.choice(len(pool), size=n, replace=len(pool) < n)
+    return np.stack([pool[k][0].obs[pool[k][1], pool[k][2] - h + 1:pool[k][2] + 1].numpy() for k in pick])
+
+
+def pull(out: str | Path, alias: str | None = "champion", version: int | None = None,
+         decoded: str | Path = "data/decoded", signals: str | Path = "data/dbc/signals.yaml",
+         n_states: int = VERIFY_STATES) -> dict:
+    """Fetch the registered policy, export and verify it, write the bundle to ``out``; returns the manifest."""
+    tracking.configure()
+    mv = resolve(alias, version)
+    client = mlflow.MlflowClient()
+    run = client.get_run(mv.run_id) if mv.run_id else None
+    smap = load_signal_map(signals)
+    with tempfile.TemporaryDirectory() as tmp:
+        local = Path(mlflow.artifacts.download_artifacts(artifact_uri=f"models:/{mv.name}/{mv.version}",
+                                                         dst_path=tmp))
+        folders = [p.parent for p in local.rglob(checkpoint.CONFIG) if (p.parent / checkpoint.WEIGHTS).is_file()]
+        if not folders:
+            raise ValueError(f"{mv.name} version {mv.version} holds no policy weights ({checkpoint.WEIGHTS})")
+        policy = checkpoint.load(folders[0])
+        config = checkpoint.read_config(folders[0])
+    provenance = {
+        "registered_model": mv.name, "version": int(mv.version), "aliases": list(mv.aliases),
+        "model_run_id": mv.run_id, "train_policy_run_id": mv.tags.get("train_policy_run_id", mv.run_id),
+        "dynamics_run_id": mv.tags.get("dynamics_run_id", config.get("dynamics_run_id", "")),
+        "dataset_digest": mv.tags.get("dataset_digest", config.get("dataset_digest", "")),
+        "promotion": mv.tags.get("promotion", ""),
+        "git_commit": run.data.tags.get("git_commit", "unknown") if run else "unknown",
+        "pulled_by_commit": tracking.git_commit(),
+    }
+    states = recorded_states(decoded, policy.h, n_states)
+    return write_bundle(policy, out, states, smap.dbc_path, Path(signals), provenance)

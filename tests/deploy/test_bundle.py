@@ -1,0 +1,66 @@
+"""Exports equal the torch policy on recorded states, or no bundle is written; bundles refuse tampering."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.deploy import bundle as bundle_mod
+from pipeline.deploy.bundle import LOGIT_TOLERANCE, MANIFEST, load_bundle, verify, write_bundle
+from tests.conftest import DBC, SIGNALS
+
+
+def test_bundle_holds_both_exports_verified_on_recorded_states(bundle, policy, states):
+    m = json.loads((bundle / MANIFEST).read_text())
+    assert {"policy.ts", "policy.onnx", "normalisation.json", DBC.name, SIGNALS.name} <= set(m["sha256"])
+    assert m["h"] == 20 and m["valve_codes"] == {"hold": 0, "increase": 1, "decrease": 2, "no_control": 3}
+    assert m["parameters"] == sum(p.numel() for p in policy.actor.parameters())
+    assert {v["runtime"] for v in m["verification"]} == {"onnx", "torchscript"}
+    for v in m["verification"]:
+        assert v["ok"] and v["n_states"] == len(states) == 2000 and v["code_agreement"] == 1.0
+        assert v["max_logit_diff"] <= LOGIT_TOLERANCE
+    assert m["provenance"]["note"] == "test"
+
+
+@pytest.mark.parametrize("runtime", ["onnx", "torchscript"])
+def test_runtimes_act_like_the_torch_policy(bundle, policy, states, runtime):
+    _, rt = load_bundle(bundle, runtime)
+    assert np.array_equal(rt.act(states[:300]), policy.act(states[:300]))
+    assert rt.act(states[:1]).shape == (1, 4) and rt.act(states[:1]).dtype == np.int64  # batch 1, as onboard
+    v = verify(policy, rt, states[:100])
+    assert v.ok and v.runtime == runtime
+
+
+def test_a_disagreeing_export_is_refused_and_nothing_is_written(tmp_path, policy, states, monkeypatch):
+    monkeypatch.setattr(bundle_mod, "LOGIT_TOLERANCE", 0.0)  # stricter than float32 export can be
+    out = tmp_path / "b"
+    with pytest.raises(ValueError, match="refusing to write the bundle: onnx"):
+        write_bundle(policy, out, states, DBC, SIGNALS, {})
+    assert not out.exists() and not list(tmp_path.iterdir())
+    with pytest.raises(ValueError, match="verification states"):
+        write_bundle(policy, out, states[:, :5], DBC, SIGNALS, {})
+
+
+def test_a_modified_bundle_is_refused(bundle, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(bundle, copy)
+    load_bundle(copy)  # intact: loads
+    with (copy / "policy.onnx").open("ab") as f:
+        f.write(b"\0")
+    with pytest.raises(ValueError, match="SHA-256"):
+        load_bundle(copy)
+    with pytest.raises(FileNotFoundError, match="reinvbc pull"):
+        load_bundle(tmp_path / "none")
+    with pytest.raises(ValueError, match="runtime"):
+        load_bundle(bundle, "tflite")
+
+
+def test_nan_input_gives_non_finite_logits(bundle):
+    _, rt = load_bundle(bundle)
+    w = np.zeros((1, 20, 18), np.float32)
+    w[0, -1, 0] = np.nan
+    assert not np.all(np.isfinite(rt.logits(w)))
+    assert torch.isfinite(torch.as_tensor(rt.logits(np.zeros((1, 20, 18), np.float32)))).all()

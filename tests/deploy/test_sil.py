@@ -1,0 +1,75 @@
+"""Software in the loop on a python-can virtual bus: the bundle's controller brakes the simulated car as the
+in-process evaluation does; every injected fault ends in the safe mode with the car stopping without lock-up."""
+
+import json
+
+import can
+import pytest
+
+from pipeline.deploy.sil import Fault, run_sil
+from pipeline.policy.act import PolicyController
+from pipeline.sim.runner import run_episodes
+from pipeline.sim.scenarios import IN_DISTRIBUTION, make_episode
+
+# The stated tolerance, SIL vs in-process: the bus delivers each channel with its message's phase (values up to
+# 10 ms older, the pedals every 20 ms), so a few decisions fall one cycle apart. Distance within 5 %, deviation
+# within 1 deg or 20 % (a car that spins on split friction amplifies any difference), the same lock-up verdict.
+DISTANCE_RTOL, DEVIATION_ATOL, DEVIATION_RTOL = 0.05, 1.0, 0.2
+
+
+@pytest.mark.parametrize("scenario", IN_DISTRIBUTION)
+def test_sil_run_equals_the_in_process_evaluation(bundle, policy, scenario):
+    spec = make_episode(scenario, 40.0, seed=21000)
+    ref = run_episodes([spec], PolicyController(policy)).metrics(0)
+    res = run_sil(bundle, spec)
+    m = res["metrics"]
+    assert m["distance_m"] == pytest.approx(ref.distance_m, rel=DISTANCE_RTOL)
+    assert abs(m["deviation_deg"] - ref.deviation_deg) <= max(DEVIATION_ATOL, DEVIATION_RTOL * ref.deviation_deg)
+    assert m["lockup"] == ref.lockup
+    c = res["controller"]
+    assert c["events"][1]["mode"] == "active" and c["events"][1]["t"] == pytest.approx(0.2)  # 10 good cycles
+    assert c["fallback_cycles"] == 10 and res["hcu_fallback_s"] == pytest.approx(0.2)  # start-up only
+
+
+FAULTS = [
+    (Fault("drop", 0.5, messages=("WHEEL_SPEED_FRONT",)), "stale: w_fl, w_fr"),
+    (Fault("checksum", 0.5, messages=("WHEEL_SPEED_REAR",)), "WHEEL_SPEED_REAR: checksum"),
+    (Fault("nan", 0.5), "policy output invalid"),
+    (Fault("silence", 0.5), "stale: w_fl, w_fr, w_rl, w_rr"),
+    (Fault("controller_dead", 0.5), None),
+]
+
+
+@pytest.mark.parametrize(("fault", "reason"), FAULTS, ids=[f.kind for f, _ in FAULTS])
+@pytest.mark.parametrize("scenario", ["high_adhesion_straight", "split_friction_straight"])
+def test_each_fault_ends_in_the_safe_mode_and_the_car_stops_without_lockup(bundle, fault, reason, scenario):
+    res = run_sil(bundle, make_episode(scenario, 40.0, seed=3), (fault,))
+    m, events = res["metrics"], res["controller"]["events"]
+    assert res["ends_in_fallback"] and not m["lockup"] and m["deviation_deg"] < 1.5
+    assert m["stop_time_s"] < 4.0  # it stopped: ABS braking, not a released brake
+    if reason:  # the controller saw it within one cycle of the fault being visible, and stayed safe
+        last = events[-1]
+        assert last["mode"] == "fallback" and any(r.startswith(reason) for r in last["reasons"])
+        assert 0.5 <= last["t"] <= 0.5 + 0.045 + 0.02
+    else:  # the controller is gone: the HCU's own command timeout took over
+        assert events[-1]["mode"] == "active" and res["hcu_fallback_s"] > 1.0
+
+
+def test_the_controller_logs_what_it_received_and_sent(bundle, tmp_path):
+    log = tmp_path / "ctl.blf"
+    res = run_sil(bundle, make_episode("high_adhesion_straight", 40.0, seed=1), (Fault("drop", 1.0, 1.1),), log=log)
+    frames = list(can.BLFReader(str(log)))
+    sent = [f for f in frames if f.arbitration_id == 0xF0]
+    assert len(sent) == res["controller"]["cycles"] and len(frames) > 10 * len(sent)
+    events = json.loads(log.with_name("ctl.blf.events.json").read_text())
+    modes = [e["mode"] for e in events["events"]]
+    assert modes == ["fallback", "active", "fallback", "active"]  # start-up, recovered, dropped, recovered
+    assert events["events"][3]["t"] == pytest.approx(events["events"][2]["t"] + 0.02 * 10, abs=0.07)
+    assert not list(tmp_path.glob(".partial*"))
+
+
+@pytest.mark.slow
+def test_real_time_sil_controller_in_its_own_thread(bundle):
+    res = run_sil(bundle, make_episode("high_adhesion_straight", 40.0, seed=1), realtime=True)
+    c = res["controller"]
+    assert c["cycles"] > 100 and c["active_cycles"] > 50 and res["metrics"]["stop_time_s"] < 4.0
