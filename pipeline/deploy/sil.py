@@ -36,7 +36,7 @@ from pipeline.sim.scenarios import EpisodeSpec
 from pipeline.sim.simulator import TRUTH_CHANNELS, BrakingSim, SimConfig
 
 HCU_TIMEOUT_CYCLES = 2
-FAULT_KINDS = ("drop", "checksum", "nan", "silence", "controller_dead")
+FAULT_KINDS = ("drop", "checksum", "nan", "silence", "controller_dead", "overrun")
 I_PM = TRUTH_CHANNELS.index("pm")
 I_V = OBS_CHANNELS.index("v")
 
@@ -45,7 +45,8 @@ I_V = OBS_CHANNELS.index("v")
 class Fault:
     """A fault in ``[start_s, end_s)`` of simulation time: ``drop`` frames of ``messages``, corrupt their
     ``checksum``, send an implausible ground speed (``nan``: the signal's not-available value, 655.35 km/h),
-    ``silence`` every sensor frame, or ``controller_dead`` (the controller sends nothing)."""
+    ``silence`` every sensor frame, ``controller_dead`` (the controller sends nothing), or ``overrun`` (the
+    controller's cycle budget drops below the time its cycles take, as on a slowed-down computer)."""
 
     kind: str
     start_s: float = 0.0
@@ -155,11 +156,16 @@ def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (
     ctl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=not realtime)
     try:
         ctl = OnboardController(bundle, ctl_bus, runtime=runtime, log=log)
+
+        def cycle(t: float) -> None:
+            ctl.budget_s = 0.0 if any(f.kind == "overrun" and f.active(t) for f in faults) else DT_CONTROL
+            ctl.cycle(t)
+
         db, smap, _, _ = decode_context(str(Path(bundle) / ctl.manifest["dbc"]),
                                         str(Path(bundle) / ctl.manifest["signal_map"]))
         sim = BrakingSim(config)
         stop = threading.Event()
-        rig = SilRig(sim, car_bus, db, smap, faults, None if realtime else ctl.cycle, realtime)
+        rig = SilRig(sim, car_bus, db, smap, faults, None if realtime else cycle, realtime)
         thread = None
         if realtime:
             thread = threading.Thread(target=ctl.run, kwargs={"stop": stop}, daemon=True)

@@ -36,6 +36,7 @@ FAULTS = [
     (Fault("checksum", 0.5, messages=("WHEEL_SPEED_REAR",)), "WHEEL_SPEED_REAR: checksum"),
     (Fault("nan", 0.5), "policy output invalid"),
     (Fault("silence", 0.5), "stale: w_fl, w_fr, w_rl, w_rr"),
+    (Fault("overrun", 0.5), "previous cycle overran its budget"),
     (Fault("controller_dead", 0.5), None),
 ]
 

@@ -268,3 +268,17 @@ def test_second_iteration_adds_the_policys_runs_and_retrains_the_chain(project):
     assert json.loads((dst / "data" / "eval" / "campaign" / "campaign.json").read_text())["campaign"] == \
         f"policy_v{before + 1}"
     assert "up to date" in _sh(["dvc", "status"], dst, env).lower()
+
+
+def test_pull_the_pipelines_policy_and_brake_with_it_over_the_bus(project):
+    """Deployment from the pipeline's own registry: pull the newest version (the challenger), bundle, SIL run with
+    a fault; the bundle's provenance names the training runs."""
+    dst, env = project
+    out = _sh(["reinvbc", "pull", "--alias", "challenger", "--out", "deploy/challenger", "--states", "500"], dst, env)
+    assert "onnx equals torch on 500 recorded states" in out
+    manifest = json.loads((dst / "deploy" / "challenger" / "bundle.json").read_text())
+    reg = json.loads((dst / "data" / "policy" / "registry.json").read_text())
+    assert manifest["provenance"]["version"] == reg["version"]
+    assert manifest["provenance"]["dataset_digest"] == reg["dataset_digest"]
+    out = _sh(["reinvbc", "sil", "--bundle", "deploy/challenger", "--fault", "silence:0.5"], dst, env)
+    assert "over the bus" in out and "-> fallback: stale" in out
