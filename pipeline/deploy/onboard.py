@@ -53,6 +53,13 @@ class OnboardController:
             self._tmp_log = temp_path(self.log_path)
             self._writer = can.BLFWriter(str(self._tmp_log))
 
+    def _log(self, msg: can.Message) -> None:
+        """Into the BLF log, on the log's own channel 1 (python-can would read a number out of a bus name such as
+        ``sil-3f2a9c41`` and BLF channels are 16-bit)."""
+        if self._writer:
+            msg.channel = None
+            self._writer.on_message_received(msg)
+
     def _faults(self, now: float) -> list[str]:
         faults = self.decoder.take_faults()
         stale = np.flatnonzero(now - self.decoder.times > STALE_CYCLES * DT_CONTROL + 0.005)
@@ -67,8 +74,7 @@ class OnboardController:
         t0 = time.perf_counter()
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             self.decoder.feed(msg)
-            if self._writer:
-                self._writer.on_message_received(msg)
+            self._log(msg)
         faults = self._faults(now)
         obs = self.decoder.values.astype(np.float32)
         if self.window is None and np.all(np.isfinite(obs)):
@@ -88,8 +94,7 @@ class OnboardController:
             codes = SAFE_CODES
         frame = self.encoder.frame(codes, MODE_ACTIVE if mode == ACTIVE else MODE_FALLBACK, now)
         self.bus.send(frame)
-        if self._writer:
-            self._writer.on_message_received(frame)
+        self._log(frame)
         took = time.perf_counter() - t0
         self.overrun = took > self.budget_s
         self.latency.append(took)

@@ -74,3 +74,17 @@ def test_real_time_sil_controller_in_its_own_thread(bundle):
     res = run_sil(bundle, make_episode("high_adhesion_straight", 40.0, seed=1), realtime=True)
     c = res["controller"]
     assert c["cycles"] > 100 and c["active_cycles"] > 50 and res["metrics"]["stop_time_s"] < 4.0
+
+
+def test_frames_from_a_bus_named_with_digits_are_logged(bundle, tmp_path):
+    """python-can reads a channel number out of a bus name (``sil-1234567``); BLF channels are 16-bit."""
+    from pipeline.deploy.onboard import OnboardController
+
+    bus = can.Bus(interface="virtual", channel="digits-test")
+    try:
+        ctl = OnboardController(bundle, bus, log=tmp_path / "d.blf")
+        ctl._log(can.Message(arbitration_id=0xA0, data=bytes(8), channel="sil-1234567", is_extended_id=False))
+        ctl.close()
+    finally:
+        bus.shutdown()
+    assert [m.arbitration_id for m in can.BLFReader(str(tmp_path / "d.blf"))] == [0xA0]
