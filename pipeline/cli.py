@@ -390,8 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--runtime", default="onnx", choices=["onnx", "torchscript"], help="(default: %(default)s)")
     co.add_argument("--log", help="BLF log of everything received and sent (+ <log>.events.json)")
     co.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
-    co.add_argument("--recover-cycles", type=int, default=10, help="good cycles before leaving the safe mode "
-                    "(default: %(default)s)")
+    co.add_argument("--recover-cycles", type=int, help="good cycles before leaving the safe mode (default: h, "
+                    "the bundle's window length: the policy resumes on fresh samples only)")
     co.set_defaults(func=_cmd_control)
 
     si = sub.add_parser("sil", help="software in the loop: the simulator on a virtual bus, the controller answers",

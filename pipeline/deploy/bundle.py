@@ -6,8 +6,10 @@ graph) to ``logits (B, 4, 4)`` and ``codes (B, 4)`` int64 (wheel order fl, fr, r
 ``normalisation.json`` (mean and std per step and channel, for anyone reimplementing it on a microcontroller);
 the DBC and the signal map the controller decodes with; and ``bundle.json`` — h, channels, action codes,
 SHA-256 of every file, provenance (registry version, MLflow run ids, dataset digest, git commit) and the
-verification: on ``n`` recorded states the exports' codes must equal the torch policy's on every state and their
-logits differ by at most ``LOGIT_TOLERANCE``; otherwise no bundle is written.
+verification: on ``n`` recorded states the exports' logits differ from the torch policy's by at most
+``LOGIT_TOLERANCE`` and their codes equal the torch policy's on every state (states where a wheel's two best
+logits are within the tolerance of each other count as ties, where either code is right); otherwise no bundle
+is written.
 """
 
 from __future__ import annotations
@@ -110,8 +112,9 @@ class Verification:
 
     runtime: str
     n_states: int
-    code_agreement: float  #: share of states with all four codes equal
+    code_agreement: float  #: share of the decided states (below) with all four codes equal
     max_logit_diff: float
+    n_ties: int = 0  #: states where a wheel's two best torch logits lie within the tolerance (either code is right)
 
     @property
     def ok(self) -> bool:
@@ -123,8 +126,11 @@ def verify(policy: Policy, runtime: Runtime, states: np.ndarray) -> Verification
     with torch.no_grad():
         ref = policy.actor(policy.state(torch.as_tensor(states, dtype=torch.float32))).numpy()
     got = runtime.logits(states)
-    agree = float(np.mean(np.all(got.argmax(-1) == ref.argmax(-1), axis=1)))
-    return Verification(runtime.kind, len(states), agree, float(np.max(np.abs(got - ref))))
+    top2 = np.sort(ref, axis=-1)[..., -2:]
+    tie = np.any(top2[..., 1] - top2[..., 0] <= LOGIT_TOLERANCE, axis=1)
+    same = np.all(got.argmax(-1) == ref.argmax(-1), axis=1)
+    agree = float(np.mean(same[~tie])) if np.any(~tie) else 1.0
+    return Verification(runtime.kind, len(states), agree, float(np.max(np.abs(got - ref))), int(tie.sum()))
 
 
 def write_bundle(policy: Policy, out: str | Path, states: np.ndarray, dbc: Path, signals: Path,

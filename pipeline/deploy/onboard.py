@@ -33,14 +33,17 @@ class OnboardController:
     """The controller's state between cycles; ``cycle(now)`` runs one 20 ms cycle on ``bus``."""
 
     def __init__(self, bundle: str | Path, bus: can.BusABC, runtime: str = "onnx", log: str | Path | None = None,
-                 recover_cycles: int = 10, budget_s: float = DT_CONTROL) -> None:
+                 recover_cycles: int | None = None, budget_s: float = DT_CONTROL) -> None:
+        """``recover_cycles`` (default: h, so that the policy gets control back on a window of fresh samples
+        only, none of the values held during the fault); ``budget_s``: a cycle taking longer puts the next one
+        in the safe mode."""
         self.manifest, self.runtime = load_bundle(bundle, runtime)
         folder = Path(bundle)
         db, smap, _, _ = decode_context(str(folder / self.manifest["dbc"]), str(folder / self.manifest["signal_map"]))
         self.bus, self.h, self.budget_s = bus, int(self.manifest["h"]), budget_s
         self.decoder = LiveDecoder(db, smap, OBS_CHANNELS)
         self.encoder = CommandEncoder(db, smap)
-        self.watchdog = Watchdog(recover_cycles)
+        self.watchdog = Watchdog(recover_cycles or self.h)
         self.window: np.ndarray | None = None
         self.n = 0
         self.overrun = False
@@ -65,6 +68,9 @@ class OnboardController:
         stale = np.flatnonzero(now - self.decoder.times > STALE_CYCLES * DT_CONTROL + 0.005)
         if len(stale):
             faults.append("stale: " + ", ".join(OBS_CHANNELS[i] for i in stale))
+        implausible = np.flatnonzero(np.isnan(self.decoder.values) & np.isfinite(self.decoder.times))
+        if len(implausible):
+            faults.append("implausible: " + ", ".join(OBS_CHANNELS[i] for i in implausible))
         if self.overrun:
             faults.append("previous cycle overran its budget")
         return faults

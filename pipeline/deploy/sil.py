@@ -56,6 +56,8 @@ class Fault:
     def __post_init__(self) -> None:
         if self.kind not in FAULT_KINDS:
             raise ValueError(f"unknown fault {self.kind!r}; known: {', '.join(FAULT_KINDS)}")
+        if self.end_s <= self.start_s:
+            raise ValueError(f"fault {self.kind}: end_s must be after start_s")
 
     def active(self, t: float) -> bool:
         return self.start_s <= t < self.end_s
@@ -84,13 +86,19 @@ class SilRig(Controller):
                  controller_cycle=None, realtime: bool = False) -> None:
         self.sim, self.bus, self.faults, self.cycle, self.realtime = sim, bus, faults, controller_cycle, realtime
         self.plans = [p for p in message_plans(db, smap) if p.name != COMMAND_MESSAGE]
+        protected = {p.name for p in self.plans if p.integrity and p.integrity.checksum}
+        for f in faults:
+            if f.kind in ("drop", "checksum") and not set(f.messages) <= ({p.name for p in self.plans}
+                                                                          if f.kind == "drop" else protected):
+                raise ValueError(f"fault {f.kind}: messages must be sensor messages"
+                                 f"{' with a checksum' if f.kind == 'checksum' else ''}, got {f.messages}")
         self.hcu = LiveDecoder(db, smap, ACTION_CHANNELS, extra=(MODE_SIGNAL,))
         self.abs = make_controller("abs")
 
     def reset(self, seeds: np.ndarray) -> None:
         super().reset(seeds)
         self.abs.reset(seeds)
-        self.k, self.last_ok = 0, -1
+        self.k, self.last_ok, self.mode = 0, -1, None
         self.u = np.full(4, int(Valve.NO_CONTROL), dtype=np.int64)
         self.sent = {p.name: 0 for p in self.plans}
         self.hcu_fallback = np.zeros(0, dtype=bool)
@@ -101,11 +109,12 @@ class SilRig(Controller):
         return self.t0 + t if self.realtime else t
 
     def _publish(self, t: float) -> None:
-        """Every sensor frame due in ``(t - 20 ms, t]`` (all of ``t <= 0`` at the start), faults applied."""
-        lo = t - DT_CONTROL if self.k else -1.0
+        """Every sensor frame sent in ``[t - 20 ms, t)``, faults applied: a frame sent at ``t`` itself reaches the
+        cycle at ``t + 20 ms``, as on a real bus (and as the decoder's grid holds it)."""
+        lo = t - DT_CONTROL
         for plan in self.plans:
-            n0 = max(math.floor((lo - plan.phase) / plan.period + 1e-9) + 1, 0)
-            n1 = math.floor((t - plan.phase) / plan.period + 1e-9)
+            n0 = max(math.ceil((lo - plan.phase) / plan.period - 1e-9), 0)
+            n1 = math.ceil((t - plan.phase) / plan.period - 1e-9) - 1
             for n in range(n0, n1 + 1):
                 ts = plan.phase + n * plan.period
                 i = min(int(ts / SAMPLE_PERIOD + 1e-9), len(self.sim.frames) - 1)
@@ -130,20 +139,28 @@ class SilRig(Controller):
         if self.cycle is not None and not dead:
             self.cycle(t)
         u_abs = self.abs.act(obs)[0]  # the HCU's own ABS runs every cycle, so it is settled when it takes over
-        mode = None
+        fresh = False
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             if self.hcu.feed(msg):
-                self.last_ok, mode = self.k, int(self.hcu.extra.get(MODE_SIGNAL, 0))
+                self.last_ok, self.mode, fresh = self.k, int(self.hcu.extra.get(MODE_SIGNAL, 0)), True
                 codes = self.hcu.values.astype(np.int64)
         self.hcu.take_faults()
-        fallback = mode == MODE_FALLBACK or self.k - self.last_ok > HCU_TIMEOUT_CYCLES
+        # the HCU stays on its ABS from a safe-mode frame until a valid frame asks otherwise, or on a timeout
+        fallback = self.mode == MODE_FALLBACK or self.k - self.last_ok > HCU_TIMEOUT_CYCLES
         if fallback:
             self.u = u_abs
-        elif mode is not None:
+        elif fresh:
             self.u = codes
         self.hcu_fallback = np.append(self.hcu_fallback, fallback)
         self.k += 1
         return self.u[None].copy()
+
+
+def _first_fallback_after_start(fb: np.ndarray) -> float | None:
+    """Time (s) of the HCU's first fallback cycle after the controller first had control (start-up excluded)."""
+    ok = np.flatnonzero(~fb)
+    later = np.flatnonzero(fb[ok[0]:]) + ok[0] if len(ok) else np.array([], dtype=np.int64)
+    return float(later[0] * DT_CONTROL) if len(later) else None
 
 
 def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (), runtime: str = "onnx",
@@ -151,9 +168,12 @@ def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (
             keep_latency: bool = False) -> dict:
     """One braking run of ``spec`` with the bundle's controller on a virtual bus; metrics, controller summary,
     the HCU's fallback time (and every cycle's latency, s, with ``keep_latency``)."""
+    if realtime and any(f.kind in ("controller_dead", "overrun") for f in faults):
+        raise ValueError("controller_dead and overrun faults need the stepped rig (not --realtime)")
     channel = f"sil-{uuid.uuid4().hex[:8]}"
     car_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=not realtime)
     ctl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=not realtime)
+    ctl = None
     try:
         ctl = OnboardController(bundle, ctl_bus, runtime=runtime, log=log)
 
@@ -175,14 +195,14 @@ def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (
         finally:
             stop.set()
             if thread:
-                thread.join(timeout=2)
-        summary = ctl.close()
+                thread.join()  # its loop checks ``stop`` every cycle
     finally:
+        summary = ctl.close() if ctl else None  # the log is complete up to where the run stopped
         car_bus.shutdown()
         ctl_bus.shutdown()
     fb = rig.hcu_fallback
     return {"metrics": trace.metrics(0).as_dict(), "controller": summary,
             "hcu_fallback_s": float(fb.sum() * DT_CONTROL),
-            "hcu_fallback_from_s": float(np.argmax(fb) * DT_CONTROL) if fb.any() else None,
+            "hcu_fallback_from_s": _first_fallback_after_start(fb),
             "ends_in_fallback": bool(fb[-1]) if len(fb) else False, "trace": trace,
             **({"latency": list(ctl.latency)} if keep_latency else {})}

@@ -22,7 +22,7 @@ ACTIVE, FALLBACK = "active", "fallback"
 
 @dataclass
 class Watchdog:
-    recover_cycles: int = 10  #: consecutive good cycles before the policy commands again (200 ms)
+    recover_cycles: int = 20  #: consecutive good cycles before the policy commands again (the controller: h)
     mode: str = FALLBACK
     good: int = 0
     events: list[dict] = field(default_factory=list)  #: transitions: cycle, time, mode, reasons

@@ -48,7 +48,7 @@ def write_campaign(run: SuiteRun, controller: str, folder: Path, db: Database, s
     for sc in run.suite.scenarios:
         for rep in range(run.repetitions):
             i = run.episode(sc, rep)
-            run_id = f"{name}_{trace.specs[i].surface}_{rep:02d}"
+            run_id = f"{name}_{sc}_{rep:02d}"
             split = "val" if run.repetitions > 1 and rep == run.repetitions - 1 else "train"
             sheet = run_sheet(trace, i, run_id=run_id, split=split, campaign=name, track=run.variant.name,
                               dbc=dbc_path.name, dbc_sha256=dbc_sha, controller=f"reinvbc-policy/{version}")
@@ -70,12 +70,19 @@ def add_campaign(source: str | Path, raw_root: str | Path = "data/raw", params_p
     if not meta.is_file():
         raise FileNotFoundError(f"{source} is not an evaluation campaign (no {CAMPAIGN_FILE}); run `dvc repro "
                                 "evaluate` first")
-    name = name or json.loads(meta.read_text())["campaign"]
+    own = json.loads(meta.read_text())["campaign"]
+    name = name or own
     dest = Path(raw_root) / name
     if dest.exists():
         raise ValueError(f"{dest} exists already; pick another --name")
+    _load_params(params_path)  # a params file that cannot be switched fails before anything is copied
     with atomic_dir(dest) as tmp:
         shutil.copytree(source, tmp, dirs_exist_ok=True)
+        if name != own:  # the run sheets name their campaign: keep them consistent with the folder
+            for sheet in [*tmp.glob("*.json")]:
+                doc = json.loads(sheet.read_text())
+                if doc.get("campaign") == own:
+                    write_json(sheet, doc | {"campaign": name})
     if dvc:
         res = subprocess.run([sys.executable, "-m", "dvc", "add", str(dest)], capture_output=True, text=True)
         if res.returncode:
@@ -85,13 +92,23 @@ def add_campaign(source: str | Path, raw_root: str | Path = "data/raw", params_p
     return dest
 
 
-def switch_on(params_path: str | Path, name: str) -> list[str]:
-    """Append ``name`` to ``decode.extra_campaigns`` (once), keeping the file's comments; returns the list."""
+def _load_params(path: str | Path):
     yaml = YAML()
     yaml.preserve_quotes = True
     yaml.width = 4096  # never re-wrap the user's lines
-    path = Path(params_path)
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"parameter file not found: {path}")
     doc = yaml.load(path.read_text())
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a mapping of stage sections")
+    return yaml, doc
+
+
+def switch_on(params_path: str | Path, name: str) -> list[str]:
+    """Append ``name`` to ``decode.extra_campaigns`` (once), keeping the file's comments; returns the list."""
+    yaml, doc = _load_params(params_path)
+    path = Path(params_path)
     decode = doc.setdefault("decode", {})
     extra = decode.get("extra_campaigns")
     if extra is None:

@@ -58,7 +58,7 @@ def model_vs_sim(model: Rollable, trace: Trace, act: Callable[[torch.Tensor], to
     """Per episode of ``trace`` (the policy on the car): its closed-loop episode in ``model`` from the same start,
     and the comparison (see the module docstring)."""
     data = grid_episodes(trace)
-    t0 = torch.minimum(onset_index(data.obs, h) + after_onset_steps, data.length - 2)
+    t0 = torch.minimum(onset_index(data.obs, h) + after_onset_steps, data.length - 2).clamp(min=h - 1)
     env = ModelEnv(model, data, h, len(data), h_max=h_max, v_eps=V_EPS_KMH)
     window = env.reset_at(torch.arange(len(data)), t0)
     speeds = [window[:, -1, [I_V, *I_W]].clone()]

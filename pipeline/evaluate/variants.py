@@ -53,6 +53,14 @@ ROBUSTNESS: tuple[Variant, ...] = (
 """The robustness sweep: each factor alone, the nominal car first (sensor delay 0 ms = nominal)."""
 
 
+def on_platform(variant: Variant, base: Variant) -> Variant:
+    """``variant``'s change applied to ``base`` (the platform the evaluation runs on): its track and sensor noise
+    stay, the variant's factor is added."""
+    return replace(variant, track=base.track, noise_scale=base.noise_scale * variant.noise_scale,
+                   mass_offset_kg=base.mass_offset_kg + variant.mass_offset_kg,
+                   mu_scale=base.mu_scale * variant.mu_scale, extra_delay_s=base.extra_delay_s + variant.extra_delay_s)
+
+
 def platform(track_name: str) -> Variant:
     """The platform variant for ``evaluate.track`` (``test_track`` or ``hil_rig``)."""
     try:

@@ -41,7 +41,7 @@ from pipeline.evaluate.promote import Gates, decide
 from pipeline.evaluate.robustness import ROBUST_FIELDS, robustness_csv, robustness_markdown, robustness_rows
 from pipeline.evaluate.suites import IN_DIST, OUT_OF_DIST, SuiteRun, run_suite
 from pipeline.evaluate.tables import csv_text, markdown, read_paper, summarise
-from pipeline.evaluate.variants import PLATFORMS, ROBUSTNESS, platform
+from pipeline.evaluate.variants import PLATFORMS, ROBUSTNESS, on_platform, platform
 from pipeline.fileio import atomic_dir, atomic_path, write_json, write_text
 from pipeline.plots import braking_figure, suite_bars
 from pipeline.policy import checkpoint
@@ -90,7 +90,7 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
     if cfg.robustness:
         runs = {ROBUSTNESS[0].name: suites[IN_DIST.name]}
         for v in ROBUSTNESS[1:]:
-            runs[v.name] = run_suite(IN_DIST, controllers(PLOTTED), cfg.repetitions, cfg.seed, v)
+            runs[v.name] = run_suite(IN_DIST, controllers(PLOTTED), cfg.repetitions, cfg.seed, on_platform(v, main))
             bar.update()
         robust = robustness_rows(runs)
     bar.close()
@@ -119,7 +119,7 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
             write_campaign(suites[IN_DIST.name], "policy", tmp / "campaign", db, smap, reg["version"],
                            smap.dbc_path, cfg.log_format)
         write_json(tmp / "results.json", {name: r.results for name, r in suites.items()})
-        decision = promotion(suites, cfg, reg)
+        decision = decide_promotion(suites, cfg, reg)
         write_json(tmp / "promotion.json", decision)
         write_text(tmp / "promotion.md", decision["summary"] + "\n")
         summary = {"promotion.score": decision["score"], "promotion.promoted": float(decision["promoted"])}
@@ -127,6 +127,7 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
         mlflow.set_tags({"promotion": "champion" if decision["promoted"] else "challenger"})
         mlflow.log_artifacts(str(tmp))
     write_json(metrics_path, flat | summary)
+    apply_promotion(decision)  # the registry changes only once every output is written
     return decision
 
 
@@ -170,6 +171,8 @@ def _timeseries(r: SuiteRun, sc: str, controller: str, path: Path) -> None:
 def _model_gap(dynamics: str | Path, policy: Policy, suites: dict[str, SuiteRun]) -> dict[str, dict[str, float]]:
     """Per scenario of both suites, the means of :func:`pipeline.evaluate.model_gap.model_vs_sim`."""
     model = dyn_checkpoint.load(dynamics, "cpu")
+    if model.cfg.h != policy.h:
+        raise ValueError(f"the policy stacks h={policy.h} observations, the dynamics model h={model.cfg.h}")
     act = lambda w: torch.as_tensor(policy.act(w))  # noqa: E731
     out = {}
     for r in suites.values():
@@ -187,24 +190,43 @@ def _csv(rows: dict[str, dict[str, float]], fields: tuple[str, ...]) -> str:
     return "\n".join([head, *(f"{sc}," + ",".join(f"{g[k]:.4f}" for k in fields) for sc, g in rows.items())]) + "\n"
 
 
-def promotion(suites: dict[str, SuiteRun], cfg, reg: dict) -> dict:
-    """Alias the evaluated version ``challenger``; gate it on every scenario of both suites, score it on the OOD
-    suite against the current champion, alias ``champion`` when it passes; the reasons go on the version."""
-    client = mlflow.MlflowClient()
+def decide_promotion(suites: dict[str, SuiteRun], cfg, reg: dict) -> dict:
+    """The promotion decision (nothing is written): gate the evaluated version on every scenario of both suites,
+    score it on the OOD suite against the current champion (:func:`pipeline.evaluate.promote.decide`)."""
     version = str(reg["version"])
-    client.set_registered_model_alias(REGISTERED_MODEL, "challenger", version)
     candidate = {f"{name}/{sc}": row["policy"] for name, r in suites.items() for sc, row in r.results.items()}
     ood = [k for k in candidate if k.startswith(OUT_OF_DIST.name + "/")]
     champ = tracking.alias_version(REGISTERED_MODEL, "champion")
     champ_score = float(champ.tags[SCORE_TAG]) if champ and SCORE_TAG in champ.tags else None
+    if champ and str(champ.version) == version:
+        champ_score = None  # re-evaluating the champion: the gates decide whether it stays
     d = decide(candidate, tuple(candidate), champ_score, Gates(cfg.max_deviation_deg), score_on=ood)
-    client.set_model_version_tag(REGISTERED_MODEL, version, SCORE_TAG, f"{d.score:.6f}")
-    client.set_model_version_tag(REGISTERED_MODEL, version, "promotion", "champion" if d.promote else "rejected")
-    if d.promote:
-        client.set_registered_model_alias(REGISTERED_MODEL, "champion", version)
     before = f"version {champ.version} ({champ_score})" if champ else "none"
+    demoted = bool(champ and str(champ.version) == version and not d.promote)
     summary = (f"reinvbc-policy version {version}: {'promoted to champion' if d.promote else 'stays challenger'}"
-               f" — OOD mean stopping efficiency {d.score:.3f}; champion before: {before}"
-               + "".join(f"\n- {r}" for r in d.reasons))
-    return {"version": int(version), "promoted": d.promote, "score": d.score,
+               f"{' and loses champion' if demoted else ''} — OOD mean stopping efficiency {d.score:.3f}; champion "
+               f"before: {before}" + "".join(f"\n- {r}" for r in d.reasons))
+    return {"version": int(version), "promoted": d.promote, "score": d.score, "demoted": demoted,
             "champion_before": int(champ.version) if champ else None, "reasons": list(d.reasons), "summary": summary}
+
+
+def apply_promotion(decision: dict) -> None:
+    """Write a decision to the registry: alias ``challenger``, score and verdict tags, ``champion`` when promoted
+    (a champion that fails its re-evaluation loses the alias). Called after every output is written."""
+    client = mlflow.MlflowClient()
+    version = str(decision["version"])
+    client.set_registered_model_alias(REGISTERED_MODEL, "challenger", version)
+    client.set_model_version_tag(REGISTERED_MODEL, version, SCORE_TAG, f"{decision['score']:.6f}")
+    client.set_model_version_tag(REGISTERED_MODEL, version, "promotion",
+                                 "champion" if decision["promoted"] else "rejected")
+    if decision["promoted"]:
+        client.set_registered_model_alias(REGISTERED_MODEL, "champion", version)
+    elif decision["demoted"]:
+        client.delete_registered_model_alias(REGISTERED_MODEL, "champion")
+
+
+def promotion(suites: dict[str, SuiteRun], cfg, reg: dict) -> dict:
+    """Decide and apply at once (see :func:`decide_promotion`, :func:`apply_promotion`)."""
+    decision = decide_promotion(suites, cfg, reg)
+    apply_promotion(decision)
+    return decision

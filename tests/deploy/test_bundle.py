@@ -19,7 +19,7 @@ def test_bundle_holds_both_exports_verified_on_recorded_states(bundle, policy, s
     assert {v["runtime"] for v in m["verification"]} == {"onnx", "torchscript"}
     for v in m["verification"]:
         assert v["ok"] and v["n_states"] == len(states) == 2000 and v["code_agreement"] == 1.0
-        assert v["max_logit_diff"] <= LOGIT_TOLERANCE
+        assert v["max_logit_diff"] <= LOGIT_TOLERANCE and v["n_ties"] >= 0
     assert m["provenance"]["note"] == "test"
 
 

@@ -4,6 +4,7 @@ in-process evaluation does; every injected fault ends in the safe mode with the 
 import json
 
 import can
+import numpy as np
 import pytest
 
 from pipeline.deploy.sil import Fault, run_sil
@@ -11,10 +12,13 @@ from pipeline.policy.act import PolicyController
 from pipeline.sim.runner import run_episodes
 from pipeline.sim.scenarios import IN_DISTRIBUTION, make_episode
 
-# The stated tolerance, SIL vs in-process: the bus delivers each channel with its message's phase (values up to
-# 10 ms older, the pedals every 20 ms), so a few decisions fall one cycle apart. Distance within 5 %, deviation
-# within 1 deg or 20 % (a car that spins on split friction amplifies any difference), the same lock-up verdict.
-DISTANCE_RTOL, DEVIATION_ATOL, DEVIATION_RTOL = 0.05, 1.0, 0.2
+# The stated tolerance, SIL vs in-process: the in-process evaluation hands the controller each 10 ms sample at its
+# instant; over the bus a channel arrives with its message's phase and only once sent (up to 20 ms older; the
+# pedals every 20 ms), so a closed loop runs up to a cycle late: a slip-band rule stops ~6 % longer on wet basalt
+# (measured: +1.6 to +6.4 % on the three straights; the trained default policy -3.8 to +3.0 %). Distance within
+# 8 %, deviation within 2 deg or 20 % (a car that spins on split friction amplifies any difference), the same
+# lock-up verdict.
+DISTANCE_RTOL, DEVIATION_ATOL, DEVIATION_RTOL = 0.08, 2.0, 0.2
 
 
 @pytest.mark.parametrize("scenario", IN_DISTRIBUTION)
@@ -27,14 +31,16 @@ def test_sil_run_equals_the_in_process_evaluation(bundle, policy, scenario):
     assert abs(m["deviation_deg"] - ref.deviation_deg) <= max(DEVIATION_ATOL, DEVIATION_RTOL * ref.deviation_deg)
     assert m["lockup"] == ref.lockup
     c = res["controller"]
-    assert c["events"][1]["mode"] == "active" and c["events"][1]["t"] == pytest.approx(0.2)  # 10 good cycles
-    assert c["fallback_cycles"] == 10 and res["hcu_fallback_s"] == pytest.approx(0.2)  # start-up only
+    # start-up: the first frames reach cycle 1, then h = 20 good cycles fill the window with fresh samples
+    assert c["events"][1]["mode"] == "active" and c["events"][1]["t"] == pytest.approx(0.4)
+    assert c["fallback_cycles"] == 20 and res["hcu_fallback_s"] == pytest.approx(0.4)
+    assert res["hcu_fallback_from_s"] is None  # no fallback after start-up
 
 
 FAULTS = [
     (Fault("drop", 0.5, messages=("WHEEL_SPEED_FRONT",)), "stale: w_fl, w_fr"),
     (Fault("checksum", 0.5, messages=("WHEEL_SPEED_REAR",)), "WHEEL_SPEED_REAR: checksum"),
-    (Fault("nan", 0.5), "policy output invalid"),
+    (Fault("nan", 0.5), "implausible: v"),
     (Fault("silence", 0.5), "stale: w_fl, w_fr, w_rl, w_rr"),
     (Fault("overrun", 0.5), "previous cycle overran its budget"),
     (Fault("controller_dead", 0.5), None),
@@ -52,6 +58,7 @@ def test_each_fault_ends_in_the_safe_mode_and_the_car_stops_without_lockup(bundl
         last = events[-1]
         assert last["mode"] == "fallback" and any(r.startswith(reason) for r in last["reasons"])
         assert 0.5 <= last["t"] <= 0.5 + 0.045 + 0.02
+        assert res["hcu_fallback_from_s"] == pytest.approx(last["t"], abs=0.021)  # the HCU's ABS took over
     else:  # the controller is gone: the HCU's own command timeout took over
         assert events[-1]["mode"] == "active" and res["hcu_fallback_s"] > 1.0
 
@@ -65,7 +72,7 @@ def test_the_controller_logs_what_it_received_and_sent(bundle, tmp_path):
     events = json.loads(log.with_name("ctl.blf.events.json").read_text())
     modes = [e["mode"] for e in events["events"]]
     assert modes == ["fallback", "active", "fallback", "active"]  # start-up, recovered, dropped, recovered
-    assert events["events"][3]["t"] == pytest.approx(events["events"][2]["t"] + 0.02 * 10, abs=0.07)
+    assert events["events"][3]["t"] == pytest.approx(events["events"][2]["t"] + 0.1 + 0.02 * 20, abs=0.07)
     assert not list(tmp_path.glob(".partial*"))
 
 
@@ -74,6 +81,34 @@ def test_real_time_sil_controller_in_its_own_thread(bundle):
     res = run_sil(bundle, make_episode("high_adhesion_straight", 40.0, seed=1), realtime=True)
     c = res["controller"]
     assert c["cycles"] > 100 and c["active_cycles"] > 50 and res["metrics"]["stop_time_s"] < 4.0
+
+
+class NanRuntime:
+    """A runtime whose outputs are not numbers (a corrupted model): the controller must not send them."""
+
+    kind = "nan"
+
+    def logits(self, window):
+        return np.full((len(window), 4, 4), np.nan, dtype=np.float32)
+
+
+def test_an_invalid_policy_output_is_never_sent(bundle):
+    from pipeline.deploy import sil
+
+    real = sil.OnboardController
+
+    class Broken(real):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.runtime = NanRuntime()
+
+    sil.OnboardController = Broken
+    try:
+        res = run_sil(bundle, make_episode("high_adhesion_straight", 40.0, seed=4))
+    finally:
+        sil.OnboardController = real
+    c = res["controller"]
+    assert c["active_cycles"] == 0 and res["ends_in_fallback"] and not res["metrics"]["lockup"]
 
 
 def test_frames_from_a_bus_named_with_digits_are_logged(bundle, tmp_path):

@@ -16,7 +16,7 @@ from pipeline.cli import main
 from pipeline.config import decode_config
 from pipeline.dataset import read_manifest
 from pipeline.evaluate.iteration import CAMPAIGN_FILE, add_campaign, campaign_name, switch_on, write_campaign
-from pipeline.evaluate.suites import IN_DIST, run_suite
+from pipeline.evaluate.suites import IN_DIST, OUT_OF_DIST, run_suite
 from pipeline.sim.controllers import make_controller
 from pipeline.stages import decode
 from tests.conftest import SIGNALS
@@ -43,6 +43,14 @@ def test_the_evaluation_runs_are_a_raw_campaign_with_run_sheets(campaign):
     assert sorted(s["split"] for s in sheets) == ["train"] * 3 + ["val"] * 3  # last repetition per scenario
     assert sorted({s["scenario"] for s in sheets}) == sorted(IN_DIST.scenarios)
     assert len({s["start_time"] for s in sheets}) == 6
+
+
+def test_every_run_of_a_suite_gets_its_own_log(testcar, tmp_path):
+    """Out of distribution two scenarios share a surface: the run ids name the scenario."""
+    db, smap = testcar
+    run = run_suite(OUT_OF_DIST, {"policy": make_controller("no_control")}, 1, 4)
+    summary = write_campaign(run, "policy", tmp_path, db, smap, 3, smap.dbc_path)
+    assert len(set(summary["runs"])) == 7 and len(list(tmp_path.glob("*.blf"))) == 7
 
 
 def test_the_campaign_decodes_into_episodes_like_the_evaluation_runs(campaign, tmp_path):
@@ -74,6 +82,9 @@ def test_add_campaign_copies_switches_on_and_refuses_to_overwrite(campaign, tmp_
     assert switch_on(params, "policy_v7") == ["policy_v7"]  # once only
     with pytest.raises(FileNotFoundError, match="evaluation campaign"):
         add_campaign(tmp_path, raw, params, name="x", dvc=False)
+    with pytest.raises(FileNotFoundError, match="parameter file"):  # checked before anything is copied
+        add_campaign(folder, raw, tmp_path / "none.yaml", name="y", dvc=False)
+    assert not (raw / "y").exists()
 
 
 def test_cli_iterate_and_decode_take_both_campaigns(campaign, tmp_path):
@@ -89,9 +100,11 @@ def test_cli_iterate_and_decode_take_both_campaigns(campaign, tmp_path):
                  "iter1", "--no-dvc"]) == 0
     cfg = decode_config(yaml.safe_load(params.read_text()))
     assert cfg.extra_campaigns == ("iter1",)
+    sheets = [json.loads(p.read_text()) for p in (raw / "iter1").glob("*.json")]
+    assert {s["campaign"] for s in sheets} == {"iter1"}  # renamed with the folder
     decode.run([base], cfg, tmp_path / "dec", track=False)
     man = read_manifest(tmp_path / "dec")
-    assert len(man) == 1 + 6
+    assert len(man) == 1 + 6 and (man["campaign"] == "iter1").sum() == 6
     assert {p.split("/")[0] for p in man["source_file"]} == {"base", "iter1"}  # relative to data/raw
     with pytest.raises(FileNotFoundError, match="reinvbc iterate"):
         decode.run([base], dataclasses.replace(cfg, extra_campaigns=("nope",)), tmp_path / "dec2", track=False)

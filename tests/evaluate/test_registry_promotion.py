@@ -56,3 +56,7 @@ def test_champion_only_through_the_gates_and_a_better_score(registry):
     d5 = promotion(_suites(0.85), cfg, {"version": v5})
     assert d5["promoted"] and d5["champion_before"] == int(v1)
     assert client.get_model_version_by_alias(REGISTERED_MODEL, "champion").version == v5
+    assert promotion(_suites(0.85), cfg, {"version": v5})["promoted"]  # re-evaluated, still safe: stays
+    d6 = promotion(_suites(0.85, lock=True), cfg, {"version": v5})  # re-evaluated, now locks: loses champion
+    assert not d6["promoted"] and d6["demoted"] and "loses champion" in d6["summary"]
+    assert "champion" not in client.get_registered_model(REGISTERED_MODEL).aliases

@@ -11,7 +11,14 @@ from pipeline.evaluate.model_gap import distance_to_stop, grid_episodes, model_v
 from pipeline.evaluate.robustness import robustness_csv, robustness_markdown, robustness_rows
 from pipeline.evaluate.suites import IN_DIST, OUT_OF_DIST, Suite, SuiteRun, run_suite
 from pipeline.evaluate.tables import read_paper
-from pipeline.evaluate.variants import HIL_RIG_VARIANT, ROBUSTNESS, TEST_TRACK_VARIANT, Variant, platform
+from pipeline.evaluate.variants import (
+    HIL_RIG_VARIANT,
+    ROBUSTNESS,
+    TEST_TRACK_VARIANT,
+    Variant,
+    on_platform,
+    platform,
+)
 from pipeline.sim.controllers import make_controller
 from tests.conftest import SHARED
 
@@ -57,6 +64,15 @@ def test_platforms_are_the_rig_and_the_track():
     with pytest.raises(KeyError, match="known"):
         platform("moon")
     assert Variant("x", extra_delay_s=0.02).sim_config().sensors.extra_delay == 0.02
+
+
+def test_robustness_variants_keep_the_platform_they_perturb():
+    delay = next(v for v in ROBUSTNESS if v.name == "delay_20ms")
+    on_rig = on_platform(delay, HIL_RIG_VARIANT)
+    assert on_rig.track == HIL_RIG_VARIANT.track and on_rig.noise_scale == 0.5 and on_rig.extra_delay_s == 0.02
+    noise = on_platform(next(v for v in ROBUSTNESS if v.name == "noise_x2"), HIL_RIG_VARIANT)
+    assert noise.noise_scale == 1.0 and noise.name == "noise_x2"
+    assert on_platform(delay, TEST_TRACK_VARIANT) == delay
 
 
 def _run(results, suite=ONE, variant=TEST_TRACK_VARIANT):
