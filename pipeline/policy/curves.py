@@ -52,7 +52,7 @@ def plot_curves(rows: list[dict], path: str | Path, baselines: dict[str, dict[st
                         ax.axhline(res[key], color=line.get_color(), ls=style, lw=0.8)
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("iteration (model steps of the batch)")
-        if len(keys) > 1:
+        if len(keys) > 1 and ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
     n_seeds = len({r["seed"] for r in rows}) if rows else 0
     fig.suptitle(f"SAC in the learned model: mean +- SE over {n_seeds} seed(s)"
