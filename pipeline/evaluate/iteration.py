@@ -24,6 +24,7 @@ from ruamel.yaml import YAML
 from pipeline.canbus.dbc import file_sha256
 from pipeline.canbus.recorder import record_run, run_sheet
 from pipeline.canbus.signalmap import SignalMap
+from pipeline.config import load_params
 from pipeline.evaluate.suites import SuiteRun
 from pipeline.fileio import atomic_dir, write_json
 
@@ -93,16 +94,12 @@ def add_campaign(source: str | Path, raw_root: str | Path = "data/raw", params_p
 
 
 def _load_params(path: str | Path):
+    """A round-trip YAML (comments kept) and the document; the file is checked by ``config.load_params``."""
+    load_params(path)  # the project's clear errors for a missing or malformed params file
     yaml = YAML()
     yaml.preserve_quotes = True
     yaml.width = 4096  # never re-wrap the user's lines
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"parameter file not found: {path}")
-    doc = yaml.load(path.read_text())
-    if not isinstance(doc, dict):
-        raise ValueError(f"{path}: expected a mapping of stage sections")
-    return yaml, doc
+    return yaml, yaml.load(Path(path).read_text())
 
 
 def switch_on(params_path: str | Path, name: str) -> list[str]:

@@ -71,10 +71,8 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
     def controllers(names=CONTROLLERS):
         return {c: PolicyController(policy) if c == "policy" else make_controller(c) for c in names}
 
-    work = [("suite", s.name) for s in (IN_DIST, OUT_OF_DIST)]
-    work += [("rig", "reality gap")] if cfg.reality_gap else []
-    work += [("robust", v.name) for v in ROBUSTNESS[1:]] if cfg.robustness else []
-    bar = tqdm(total=len(work), desc="evaluate", unit="study")
+    n_studies = 2 + cfg.reality_gap + cfg.robustness * (len(ROBUSTNESS) - 1)  # suite runs, for the progress bar
+    bar = tqdm(total=n_studies, desc="evaluate", unit="study")
     suites: dict[str, SuiteRun] = {}
     for s in (IN_DIST, OUT_OF_DIST):
         suites[s.name] = run_suite(s, controllers(), cfg.repetitions, cfg.seed, main)
