@@ -197,8 +197,10 @@ def policy_config(params: dict) -> PolicyConfig:
     cfg = _build(PolicyConfig, {**sec, **parts}, "params policy")
     if not cfg.seeds or cfg.output not in ("sim", "model"):
         raise ValueError("params policy: need at least one seed, and output 'sim' or 'model'")
-    if cfg.train.iterations < 1 or cfg.train.envs < 1 or cfg.train.aug_low_kmh > cfg.train.aug_high_kmh:
-        raise ValueError("params policy: need iterations >= 1, envs >= 1 and aug_low_kmh <= aug_high_kmh")
+    t = cfg.train
+    if t.iterations < 1 or t.envs < 1 or t.n_step < 1 or t.aug_low_kmh > t.aug_high_kmh:
+        raise ValueError("params policy: need iterations >= 1, envs >= 1, n_step >= 1 and aug_low_kmh <= "
+                         "aug_high_kmh")
     return cfg
 
 

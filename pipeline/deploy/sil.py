@@ -167,7 +167,7 @@ def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (
             log: str | Path | None = None, realtime: bool = False, config: SimConfig | None = None,
             keep_latency: bool = False) -> dict:
     """One braking run of ``spec`` with the bundle's controller on a virtual bus; metrics, controller summary,
-    the HCU's fallback time (and every cycle's latency, s, with ``keep_latency``)."""
+    the HCU's fallback time and per-cycle flags (and every cycle's latency, s, with ``keep_latency``)."""
     if realtime and any(f.kind in ("controller_dead", "overrun") for f in faults):
         raise ValueError("controller_dead and overrun faults need the stepped rig (not --realtime)")
     channel = f"sil-{uuid.uuid4().hex[:8]}"
@@ -204,5 +204,5 @@ def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (
     return {"metrics": trace.metrics(0).as_dict(), "controller": summary,
             "hcu_fallback_s": float(fb.sum() * DT_CONTROL),
             "hcu_fallback_from_s": _first_fallback_after_start(fb),
-            "ends_in_fallback": bool(fb[-1]) if len(fb) else False, "trace": trace,
+            "ends_in_fallback": bool(fb[-1]) if len(fb) else False, "hcu_fallback_cycles": fb, "trace": trace,
             **({"latency": list(ctl.latency)} if keep_latency else {})}

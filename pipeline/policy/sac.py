@@ -2,7 +2,8 @@
 expectations over the policy, read top to bottom. Hyper-parameters in one place (``SACParams``).
 
 - critic target: ``y = r + gamma (1 - terminal) sum_a' pi(a'|s') [min_j Qbar_j(s', a') - alpha log pi(a'|s')]``
-  (a time-limit truncation is not terminal: its next state's value is bootstrapped);
+  (a time-limit truncation is not terminal: its next state's value is bootstrapped; for an n-step transition
+  ``r`` is the discounted sum of its k rewards and ``gamma^k`` replaces ``gamma``, see ``nstep.py``);
 - critic loss: ``1/2 (Q_j(s, a) - y)^2`` for both critics;
 - actor loss: ``sum_a pi(a|s) [alpha log pi(a|s) - min_j Q_j(s, a)]``;
 - temperature: ``log alpha`` descends ``alpha (H(pi) - H_target)``, with ``H_target = fraction * log 256``
@@ -76,10 +77,12 @@ class SAC(torch.nn.Module):
         q = torch.min(q1(s), q2(s))
         return (probs * (q - self.alpha.detach() * logp)).sum(-1)
 
-    def update(self, s, a, r, s2, terminal) -> dict[str, float]:
-        """One gradient step on critics, actor and temperature from a batch."""
+    def update(self, s, a, r, s2, terminal, discount=None) -> dict[str, float]:
+        """One gradient step on critics, actor and temperature from a batch (``discount`` per transition, default
+        gamma)."""
+        g = self.p.gamma if discount is None else discount
         with torch.no_grad():
-            y = r + self.p.gamma * (1.0 - terminal) * self.soft_value(s2, self.q1_target, self.q2_target)
+            y = r + g * (1.0 - terminal) * self.soft_value(s2, self.q1_target, self.q2_target)
         q1 = self.q1(s).gather(1, a[:, None]).squeeze(1)
         q2 = self.q2(s).gather(1, a[:, None]).squeeze(1)
         critic_loss = 0.5 * ((q1 - y) ** 2).mean() + 0.5 * ((q2 - y) ** 2).mean()

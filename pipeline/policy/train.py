@@ -3,7 +3,8 @@
 ``envs`` episodes run in the model environment at once. Each starts from an h-step window of recorded data
 and gets its own speed augmentation ``v_aug ~ U[l_aug, h_aug]`` (added to v and w of the states the policy sees
 and stores; the model and the reward work at the recorded speeds). Each step: act, step the model, compute
-the contract's reward on the predicted observation, store ``(s_aug, a, r, s'_aug, terminal)``, update SAC;
+the contract's reward on the predicted observation, store ``(s_aug, a, r, s'_aug, terminal)`` (rewards summed
+over ``n_step`` steps), update SAC;
 finished episodes (standstill, or ``h_max`` steps: a truncation, bootstrapped) restart.
 """
 
@@ -19,6 +20,7 @@ from pipeline.dynamics.env import ModelEnv
 from pipeline.policy.act import Policy
 from pipeline.policy.augment import augment
 from pipeline.policy.buffer import ReplayBuffer
+from pipeline.policy.nstep import NStep
 from pipeline.policy.reward import reward_terms
 from pipeline.policy.sac import SAC, SACParams
 
@@ -36,6 +38,7 @@ class PolicyTrainParams:
     aug_low_kmh: float = -10.0
     aug_high_kmh: float = 60.0
     eval_every: int = 250
+    n_step: int = 1  #: rewards summed per critic target (``nstep.py``)
     seed: int = 0
 
 
@@ -56,6 +59,7 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     agent = SAC(h * 18, sp).to(env.device)
     policy = Policy(agent.actor, norm["obs_mean"], norm["obs_std"], h)
     buf = ReplayBuffer(p.buffer, h * 18, env.device)
+    nstep = NStep(p.n_step, sp.gamma)
 
     def v_aug(n: int) -> torch.Tensor:
         return p.aug_low_kmh + (p.aug_high_kmh - p.aug_low_kmh) * torch.rand(n, generator=gen, device=env.device)
@@ -76,7 +80,8 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
         terms = reward_terms(window2[:, -1], steering_ratio, wheelbase_m)
         s2 = policy.state(augment(window2, aug))
         a = u[:, 0] + 4 * u[:, 1] + 16 * u[:, 2] + 64 * u[:, 3]
-        buf.add(s, a, terms["total"], s2, term)
+        if (done_steps := nstep.push(s, a, terms["total"], s2, term, trunc)) is not None:
+            buf.add(*done_steps)
         ep_ret += terms["total"]
         for k in ep_terms:
             ep_terms[k] += terms[k]

@@ -64,3 +64,34 @@ def test_nan_input_gives_non_finite_logits(bundle):
     w[0, -1, 0] = np.nan
     assert not np.all(np.isfinite(rt.logits(w)))
     assert torch.isfinite(torch.as_tensor(rt.logits(np.zeros((1, 20, 18), np.float32)))).all()
+
+
+class ShiftedRuntime:
+    """Another runtime's view of the same policy: the torch logits with ``shift`` added to every wheel's code 1."""
+
+    kind = "onnx"
+
+    def __init__(self, policy, shift: float) -> None:
+        self.policy, self.shift = policy, shift
+
+    def logits(self, states: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            out = self.policy.actor(self.policy.state(torch.as_tensor(states, dtype=torch.float32))).numpy()
+        out[..., 1] += self.shift
+        return out
+
+
+def test_near_ties_may_take_either_code_but_decided_states_may_not(policy, states):
+    # the slip-band actor's increase and hold logits meet at v - w = 3 km/h: put wheel fl exactly there
+    tied = states[:50].copy()
+    tied[:, -1, 1] = tied[:, -1, 0] - 3.0
+    with torch.no_grad():
+        ref = policy.actor(policy.state(torch.as_tensor(tied))).numpy()
+    assert np.all(np.abs(ref[:, 0, 1] - ref[:, 0, 0]) < LOGIT_TOLERANCE / 4)
+    small = ShiftedRuntime(policy, LOGIT_TOLERANCE / 2)  # float rounding: flips the tied wheel to increase
+    flips = small.logits(tied).argmax(-1) != ref.argmax(-1)
+    assert flips[:, 0].sum() >= 10 and not flips[:, 1:].any()  # naive code agreement would refuse the export
+    v = verify(policy, small, np.concatenate([tied, states[:200]]))
+    assert v.ok and v.n_ties >= 50
+    big = verify(policy, ShiftedRuntime(policy, 0.5), states[:200])  # a real difference: refused
+    assert not big.ok and big.max_logit_diff == pytest.approx(0.5, abs=1e-6)

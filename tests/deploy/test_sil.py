@@ -123,3 +123,39 @@ def test_frames_from_a_bus_named_with_digits_are_logged(bundle, tmp_path):
     finally:
         bus.shutdown()
     assert [m.arbitration_id for m in can.BLFReader(str(tmp_path / "d.blf"))] == [0xA0]
+
+
+def test_the_hcu_stays_on_its_abs_from_a_safe_mode_frame_when_the_controller_then_goes_quiet(bundle):
+    # the controller sees the implausible speed and sends Mode 2, then dies before its 2-cycle command timeout
+    res = run_sil(bundle, make_episode("high_adhesion_straight", 40.0, seed=5),
+                  (Fault("nan", 0.5), Fault("controller_dead", 0.56)))
+    fb = res["hcu_fallback_cycles"]
+    start = int(round(res["hcu_fallback_from_s"] / 0.02))
+    assert 0.5 <= res["hcu_fallback_from_s"] <= 0.56
+    assert fb[start:].all()  # no cycle between the safe-mode frame and the timeout back on the stale codes
+    assert not res["metrics"]["lockup"]
+
+
+def test_the_controller_log_is_closed_when_the_run_fails(bundle, tmp_path, monkeypatch):
+    from pipeline.deploy import sil
+
+    real = sil.run_episodes
+
+    def failing(specs, rig, sim):  # the simulator fails in its 31st cycle
+        act = rig.act
+
+        def failing_act(obs):
+            if rig.k == 30:
+                raise RuntimeError("simulator failed")
+            return act(obs)
+
+        rig.act = failing_act
+        return real(specs, rig, sim=sim)
+
+    monkeypatch.setattr(sil, "run_episodes", failing)
+    log = tmp_path / "ctl.blf"
+    with pytest.raises(RuntimeError, match="simulator failed"):
+        run_sil(bundle, make_episode("high_adhesion_straight", 40.0, seed=1), log=log)
+    sent = [f for f in can.BLFReader(str(log)) if f.arbitration_id == 0xF0]
+    assert len(sent) == 30  # complete up to the failure, under its final name
+    assert log.with_name("ctl.blf.events.json").exists() and not list(tmp_path.glob(".*"))

@@ -130,15 +130,17 @@ def test_replay_buffer_wraps_and_samples_what_was_stored():
     buf = ReplayBuffer(10, 3)
     for k in range(4):
         s = torch.full((4, 3), float(k))
-        buf.add(s, torch.full((4,), k), torch.full((4,), float(k)), s + 1, torch.zeros(4))
+        buf.add(s, torch.full((4,), k), torch.full((4,), float(k)), s + 1, torch.zeros(4), torch.full((4,), 0.5 * k))
     assert buf.size == 10 and buf.pos == 6
-    s, a, r, s2, d = buf.sample(100, torch.Generator().manual_seed(0))
+    s, a, r, s2, d, g = buf.sample(100, torch.Generator().manual_seed(0))
     assert torch.equal(s[:, 0], r) and torch.equal(s2, s + 1) and set(a.tolist()) <= {1, 2, 3}
+    assert torch.equal(g, 0.5 * r) and not d.any()
     with pytest.raises(ValueError, match="empty"):
         ReplayBuffer(5, 3).sample(1)
 
 
-def test_training_loop_runs_in_the_model_env_and_logs_every_term(tmp_path):
+@pytest.mark.parametrize("n_step", [1, 4])
+def test_training_loop_runs_in_the_model_env_and_logs_every_term(tmp_path, n_step):
     from pipeline.dynamics.data import EpisodeSet
     from pipeline.dynamics.env import ModelEnv
     from pipeline.dynamics.model import DynamicsModel, ModelConfig
@@ -154,7 +156,7 @@ def test_training_loop_runs_in_the_model_env_and_logs_every_term(tmp_path):
     env = ModelEnv(model, data, 4, batch=8, h_max=20, seed=0)
     norm = {"obs_mean": torch.zeros(18), "obs_std": torch.ones(18) * 10}
     agent, recs = train_policy(env, norm, 15.5, 2.68, PolicyTrainParams(envs=8, iterations=40, warmup_iterations=10,
-                                                                         eval_every=20, buffer=1000),
+                                                                         eval_every=20, buffer=1000, n_step=n_step),
                                SACParams(hidden=(16,), batch=32), progress=False)
     assert [r["iteration"] for r in recs] == [20, 40]
     last = recs[-1]

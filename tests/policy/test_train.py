@@ -103,7 +103,7 @@ def test_policy_params_are_validated_and_profiles_apply():
     paper = policy_config(apply_profile(base, "paper", ROOT))
     assert (paper.sac.gamma, paper.sac.tau, len(paper.seeds)) == (0.99, 0.005, 5)
     for bad, msg in (({"flux": 1}, "flux"), ({"output": "best"}, "output"), ({"seeds": []}, "seed"),
-                     ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh")):
+                     ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"), ({"n_step": 0}, "n_step >= 1")):
         with pytest.raises(ValueError, match=msg):
             policy_config({"policy": {**base["policy"], **bad}})
 
