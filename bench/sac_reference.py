@@ -35,7 +35,7 @@ def main() -> None:
     ap.add_argument("--eval-every", type=int, default=500)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a roll-out setting of params.yaml policy (PolicyTrainParams), e.g. n_step=5")
+                    help="override a setting of params.yaml policy (SACParams or PolicyTrainParams), e.g. n_step=5")
     ap.add_argument("--only", choices=("model", "simulator"), help="run one of the two")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
@@ -43,22 +43,26 @@ def main() -> None:
     model = checkpoint.load("data/dynamics")
     norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
     tp = dataclasses.replace(cfg.train, iterations=a.iterations, eval_every=a.eval_every, seed=cfg.seeds[0])
+    sp = cfg.sac
     for kv in a.set:
         key, value = kv.split("=", 1)
-        tp = dataclasses.replace(tp, **{key: type(getattr(tp, key))(yaml.safe_load(value))})
+        if hasattr(sp, key):
+            sp = dataclasses.replace(sp, **{key: type(getattr(sp, key))(yaml.safe_load(value))})
+        else:
+            tp = dataclasses.replace(tp, **{key: type(getattr(tp, key))(yaml.safe_load(value))})
     check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds)
     envs = {"model": ModelEnv(model, load_split("data/decoded", "train"), model.cfg.h, tp.envs, tp.h_max,
                               seed=tp.seed, braking_starts=True),
             "simulator": SimWindowEnv(tp.envs, model.cfg.h, tp.h_max, seed=tp.seed)}
     final = {}
     print(f"# {platform.processor() or platform.machine()}, torch {torch.__version__}, {a.threads} threads")
-    print(f"# {tp}")
+    print(f"# {tp}\n# {sp}")
     for name, env in envs.items():
         if a.only and name != a.only:
             continue
         p = tp if name == "model" else dataclasses.replace(tp, aug_low_kmh=0.0, aug_high_kmh=0.0)
         t0 = time.time()
-        _, recs = train_policy(env, norm, cfg.steering_ratio, cfg.wheelbase_m, p, cfg.sac, check.policy,
+        _, recs = train_policy(env, norm, cfg.steering_ratio, cfg.wheelbase_m, p, sp, check.policy,
                                progress=False)
         print(f"## SAC in the {name} ({time.time() - t0:.0f} s)")
         print("| iteration | " + " | ".join(KEYS) + " |\n|---|" + "---|" * len(KEYS))
