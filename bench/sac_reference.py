@@ -39,17 +39,15 @@ def main() -> None:
     ap.add_argument("--only", choices=("model", "simulator"), help="run one of the two")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    cfg = policy_config(load_params())
+    params = load_params()
+    for kv in a.set:  # validated with the rest of the section
+        key, value = kv.split("=", 1)
+        params["policy"][key] = yaml.safe_load(value)
+    cfg = policy_config(params)
     model = checkpoint.load("data/dynamics")
     norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
     tp = dataclasses.replace(cfg.train, iterations=a.iterations, eval_every=a.eval_every, seed=cfg.seeds[0])
     sp = cfg.sac
-    for kv in a.set:
-        key, value = kv.split("=", 1)
-        if hasattr(sp, key):
-            sp = dataclasses.replace(sp, **{key: type(getattr(sp, key))(yaml.safe_load(value))})
-        else:
-            tp = dataclasses.replace(tp, **{key: type(getattr(tp, key))(yaml.safe_load(value))})
     check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds)
     envs = {"model": ModelEnv(model, load_split("data/decoded", "train"), model.cfg.h, tp.envs, tp.h_max,
                               seed=tp.seed, braking_starts=True),
