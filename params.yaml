@@ -63,6 +63,7 @@ policy:
   iterations: 9000             # model steps of the whole batch (one SAC update each after the warm-up)
   updates_per_iteration: 1
   n_step: 1                    # rewards summed per critic target (1 = the paper's one-step SAC)
+  recorded_share: 0.5          # share of each SAC batch from the recorded braking steps (paper: 0, model only)
   warmup_iterations: 50        # uniform random valve codes first
   buffer: 200000
   h_max: 400                   # H_max: steps per model episode (full length: a stop takes 60-200)

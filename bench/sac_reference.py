@@ -5,7 +5,8 @@ the same ``train_policy`` loop with ``SimWindowEnv`` in place of ``ModelEnv``. B
 simulated car every window; the script prints both learning curves and the ratio of final simulator scores
 (model-trained / simulator-trained; 1.0 = the model costs nothing). Uses ``params.yaml:policy`` (speed
 augmentation off for the reference: the simulator can brake at any speed) and ``data/dynamics``.
-Usage: ``python bench/sac_reference.py [--iterations 3000] [--eval-every 500]``.
+Both runs mix ``recorded_share`` of each batch from the recorded braking steps, as the stage does.
+Usage: ``python bench/sac_reference.py [--iterations 3000] [--eval-every 500] [--set recorded_share=0]``.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ from pipeline.policy.check import SimCheck
 from pipeline.policy.sim_env import SimWindowEnv
 from pipeline.policy.train import train_policy
 
-KEYS = ("return", "q", "entropy", "sim.distance_high", "sim.distance_low", "sim.distance_split", "sim.score")
+KEYS = ("return", "q", "entropy", "sim.distance_high", "sim.distance_low", "sim.distance_split", "sim.lockup_share",
+        "sim.return", "sim.score")
 
 
 def main() -> None:
@@ -49,7 +51,8 @@ def main() -> None:
     tp = dataclasses.replace(cfg.train, iterations=a.iterations, eval_every=a.eval_every, seed=cfg.seeds[0])
     sp = cfg.sac
     check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds)
-    envs = {"model": ModelEnv(model, load_split("data/decoded", "train"), model.cfg.h, tp.envs, tp.h_max,
+    train = load_split("data/decoded", "train")
+    envs = {"model": ModelEnv(model, train, model.cfg.h, tp.envs, tp.h_max,
                               seed=tp.seed, braking_starts=True),
             "simulator": SimWindowEnv(tp.envs, model.cfg.h, tp.h_max, seed=tp.seed)}
     final = {}
@@ -61,7 +64,7 @@ def main() -> None:
         p = tp if name == "model" else dataclasses.replace(tp, aug_low_kmh=0.0, aug_high_kmh=0.0)
         t0 = time.time()
         _, recs = train_policy(env, norm, cfg.steering_ratio, cfg.wheelbase_m, p, sp, check.policy,
-                               progress=False)
+                               progress=False, recorded=train)
         print(f"## SAC in the {name} ({time.time() - t0:.0f} s)")
         print("| iteration | " + " | ".join(KEYS) + " |\n|---|" + "---|" * len(KEYS))
         for r in recs:

@@ -198,9 +198,10 @@ def policy_config(params: dict) -> PolicyConfig:
     if not cfg.seeds or cfg.output not in ("sim", "model"):
         raise ValueError("params policy: need at least one seed, and output 'sim' or 'model'")
     t = cfg.train
-    if t.iterations < 1 or t.envs < 1 or t.n_step < 1 or t.aug_low_kmh > t.aug_high_kmh:
-        raise ValueError("params policy: need iterations >= 1, envs >= 1, n_step >= 1 and aug_low_kmh <= "
-                         "aug_high_kmh")
+    if t.iterations < 1 or t.envs < 1 or t.n_step < 1 or t.aug_low_kmh > t.aug_high_kmh \
+            or not 0.0 <= t.recorded_share < 1.0:
+        raise ValueError("params policy: need iterations >= 1, envs >= 1, n_step >= 1, aug_low_kmh <= "
+                         "aug_high_kmh and 0 <= recorded_share < 1")
     return cfg
 
 

@@ -16,3 +16,4 @@ policy:
   h_max: 500
   gamma: 0.99
   tau: 0.005
+  recorded_share: 0.0   # the paper's Algorithm 1 trains on model roll-outs only

@@ -3,7 +3,8 @@
 A bundle folder holds ``policy.ts`` (TorchScript) and ``policy.onnx`` (ONNX opset 17), both mapping
 ``window (B, h, 18)`` float32 observations in contract units (oldest first; the normalisation is inside the
 graph) to ``logits (B, 4, 4)`` and ``codes (B, 4)`` int64 (wheel order fl, fr, rl, rr; contract valve codes);
-``normalisation.json`` (mean and std per step and channel, for anyone reimplementing it on a microcontroller);
+``normalisation.json`` (mean and std per channel and the input's layout with its slip features, for anyone
+reimplementing it on a microcontroller);
 the DBC and the signal map the controller decodes with; and ``bundle.json`` — h, channels, action codes,
 SHA-256 of every file, provenance (registry version, MLflow run ids, dataset digest, git commit) and the
 verification: on ``n`` recorded states the exports' logits differ from the torch policy's by at most
@@ -28,6 +29,7 @@ from pipeline.canbus.dbc import file_sha256
 from pipeline.contract import OBS_CHANNELS, WHEELS, Valve
 from pipeline.fileio import atomic_dir, write_json
 from pipeline.policy.act import Policy
+from pipeline.policy.features import input_layout, state_features
 
 FORMAT = "reinvbc-bundle/1"
 MANIFEST = "bundle.json"
@@ -37,7 +39,7 @@ OPSET = 17
 
 
 class PolicyGraph(nn.Module):
-    """The exported computation: normalise, flatten, actor, argmax per wheel."""
+    """The exported computation: the policy's input features (``policy/features.py``), actor, argmax per wheel."""
 
     def __init__(self, policy: Policy) -> None:
         super().__init__()
@@ -46,7 +48,7 @@ class PolicyGraph(nn.Module):
         self.register_buffer("std", policy.obs_std.detach().clone().float())
 
     def forward(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        logits = self.actor(((window - self.mean) / self.std).flatten(1))
+        logits = self.actor(state_features(window, self.mean, self.std))
         return logits, logits.argmax(-1)
 
 
@@ -149,7 +151,8 @@ def write_bundle(policy: Policy, out: str | Path, states: np.ndarray, dbc: Path,
                 f"{c.runtime} agrees on {c.code_agreement:.4%} of {c.n_states} states, max logit difference "
                 f"{c.max_logit_diff:.2e} (tolerance {LOGIT_TOLERANCE:g})" for c in bad))
         write_json(tmp / "normalisation.json", {"channels": list(OBS_CHANNELS), "h": policy.h,
-                                                "mean": policy.obs_mean.tolist(), "std": policy.obs_std.tolist()})
+                                                "mean": policy.obs_mean.tolist(), "std": policy.obs_std.tolist(),
+                                                "input": input_layout()})
         shutil.copy2(dbc, tmp / dbc.name)
         shutil.copy2(signals, tmp / signals.name)
         files = sorted(p.name for p in tmp.iterdir())

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from pipeline.policy.features import state_features
 from pipeline.policy.nets import Actor
 from pipeline.sim.controllers.base import Controller
 
@@ -16,8 +17,8 @@ class Policy:
         self.actor, self.obs_mean, self.obs_std, self.h = actor.eval(), obs_mean, obs_std, h
 
     def state(self, window: torch.Tensor) -> torch.Tensor:
-        """The network input: the normalised window, flattened."""
-        return ((window - self.obs_mean) / self.obs_std).flatten(1)
+        """The network input (``features.py``): the normalised window and the slip per step and wheel."""
+        return state_features(window, self.obs_mean, self.obs_std)
 
     @torch.no_grad()
     def act(self, window: np.ndarray | torch.Tensor) -> np.ndarray:

@@ -11,10 +11,11 @@ import torch
 from pipeline.contract import OBS_CHANNELS
 from pipeline.fileio import atomic_path, read_artefact_config, write_json
 from pipeline.policy.act import Policy
+from pipeline.policy.features import state_dim
 from pipeline.policy.nets import Actor
 
 WEIGHTS, CONFIG = "policy.pt", "config.json"
-FORMAT = "reinvbc-policy/1"
+FORMAT = "reinvbc-policy/2"  #: /2: the input carries the slip per step and wheel (features.py)
 
 
 def save(policy: Policy, folder: str | Path, hidden: tuple[int, ...], extra: dict | None = None) -> Path:
@@ -36,7 +37,7 @@ def load(folder: str | Path, device: str = "cpu") -> Policy:
     doc = read_artefact_config(folder, (WEIGHTS, CONFIG), FORMAT, list(OBS_CHANNELS), "policy")
     state = torch.load(folder / WEIGHTS, map_location=device, weights_only=True)
     h = int(doc["h"])
-    actor = Actor(h * len(OBS_CHANNELS), tuple(doc["hidden"])).to(device)
+    actor = Actor(state_dim(h), tuple(doc["hidden"])).to(device)
     try:
         actor.load_state_dict({k.removeprefix("actor."): v for k, v in state.items() if k.startswith("actor.")})
     except RuntimeError as exc:

@@ -4,7 +4,8 @@
 and gets its own speed augmentation ``v_aug ~ U[l_aug, h_aug]`` (added to v and w of the states the policy sees
 and stores; the model and the reward work at the recorded speeds). Each step: act, step the model, compute
 the contract's reward on the predicted observation, store ``(s_aug, a, r, s'_aug, terminal)`` (rewards summed
-over ``n_step`` steps), update SAC;
+over ``n_step`` steps), update SAC on a batch of which ``recorded_share`` comes from the recorded braking steps
+(``recorded.py``) and the rest from the replay buffer;
 finished episodes (standstill, or ``h_max`` steps: a truncation, bootstrapped) restart.
 """
 
@@ -16,11 +17,14 @@ from dataclasses import dataclass
 import torch
 
 from pipeline.contract import WHEELS
+from pipeline.dynamics.data import EpisodeSet
 from pipeline.dynamics.env import ModelEnv
 from pipeline.policy.act import Policy
 from pipeline.policy.augment import augment
 from pipeline.policy.buffer import ReplayBuffer
+from pipeline.policy.features import state_dim
 from pipeline.policy.nstep import NStep
+from pipeline.policy.recorded import RecordedTransitions
 from pipeline.policy.reward import reward_terms
 from pipeline.policy.sac import SAC, SACParams
 
@@ -39,14 +43,18 @@ class PolicyTrainParams:
     aug_high_kmh: float = 60.0
     eval_every: int = 250
     n_step: int = 1  #: rewards summed per critic target (``nstep.py``)
+    recorded_share: float = 0.0  #: share of every SAC batch drawn from the recorded braking steps (``recorded.py``)
     seed: int = 0
 
 
 def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: float, wheelbase_m: float,
                  p: PolicyTrainParams, sp: SACParams, evaluate: Callable[[Policy], dict[str, float]] | None = None,
-                 log: Callable[[int, dict[str, float], Policy], None] | None = None, progress: bool = True
-                 ) -> tuple[SAC, list[dict[str, float]]]:
+                 log: Callable[[int, dict[str, float], Policy], None] | None = None, progress: bool = True,
+                 recorded: EpisodeSet | None = None) -> tuple[SAC, list[dict[str, float]]]:
     """Train SAC in ``env``; returns the agent and the log records (per ``eval_every`` window).
+
+    ``recorded`` (the training episodes) is needed when ``p.recorded_share > 0``: its braking steps fill that
+    share of every batch.
 
     ``evaluate(policy)`` (e.g. the simulator check) adds its metrics to each window's record; ``log(iteration,
     record, policy)`` sees every record with the policy as it is at that moment.
@@ -56,13 +64,25 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     torch.manual_seed(p.seed)
     gen = torch.Generator(device=env.device).manual_seed(p.seed)
     h = env.h
-    agent = SAC(h * 18, sp).to(env.device)
+    agent = SAC(state_dim(h), sp).to(env.device)
     policy = Policy(agent.actor, norm["obs_mean"], norm["obs_std"], h)
-    buf = ReplayBuffer(p.buffer, h * 18, env.device)
+    buf = ReplayBuffer(p.buffer, state_dim(h), env.device)
     nstep = NStep(p.n_step, sp.gamma)
 
     def v_aug(n: int) -> torch.Tensor:
         return p.aug_low_kmh + (p.aug_high_kmh - p.aug_low_kmh) * torch.rand(n, generator=gen, device=env.device)
+
+    n_rec = round(p.recorded_share * sp.batch)
+    if n_rec and recorded is None:
+        raise ValueError("recorded_share > 0 needs the recorded episodes (train_policy(..., recorded=...))")
+    steps = RecordedTransitions(recorded, h, steering_ratio, wheelbase_m, p.n_step, sp.gamma,
+                                device=env.device) if n_rec else None
+
+    def batch() -> tuple[torch.Tensor, ...]:
+        if steps is None:
+            return buf.sample(sp.batch, gen)
+        rec = steps.sample(n_rec, v_aug(n_rec), policy.state, gen)
+        return tuple(torch.cat(parts) for parts in zip(buf.sample(sp.batch - n_rec, gen), rec, strict=True))
 
     window = env.reset()
     aug = v_aug(env.b)
@@ -98,7 +118,7 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
         window = window2
         if it >= p.warmup_iterations:
             for _ in range(p.updates_per_iteration):
-                window_stats.append(agent.update(*buf.sample(sp.batch, gen)))
+                window_stats.append(agent.update(*batch()))
         if (it + 1) % p.eval_every == 0 or it + 1 == p.iterations:
             rec = {"iteration": it + 1}
             if window_stats:

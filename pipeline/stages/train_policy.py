@@ -78,7 +78,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
 
                 _, records = train_policy(env, norm, cfg.steering_ratio, cfg.wheelbase_m,
                                           dataclasses.replace(cfg.train, seed=seed), cfg.sac,
-                                          evaluate=check.policy, log=log)
+                                          evaluate=check.policy, log=log, recorded=train_eps)
                 rows += [{"seed": seed, **r} for r in records]
                 best[seed] = tracker
         chosen_seed = min(best, key=lambda s: best[s].score(cfg.output))

@@ -8,6 +8,7 @@ from pipeline.contract import OBS_CHANNELS, WHEELS
 from pipeline.deploy.bundle import write_bundle
 from pipeline.deploy.pull import recorded_states
 from pipeline.policy.act import Policy
+from pipeline.policy.features import PER_STEP, state_dim
 from pipeline.policy.nets import Actor
 from tests.conftest import DBC, SIGNALS
 
@@ -20,9 +21,9 @@ def slip_band_policy(mean: torch.Tensor, std: torch.Tensor, lo: float = 3.0, hi:
     ``d = v - w`` (km/h) -> increase below ``lo``, hold between, decrease above ``hi``, never code 3. ReLU pairs
     carry ``d`` through the hidden layers (``d = relu(d) - relu(-d)``). It brakes without locking, so SIL runs
     compare a closed loop that behaves like a controller."""
-    actor = Actor(H * len(OBS_CHANNELS), (8, 8))
+    actor = Actor(state_dim(H), (8, 8))
     lin = [m for m in actor.net if isinstance(m, torch.nn.Linear)]
-    iv, last = OBS_CHANNELS.index("v"), (H - 1) * len(OBS_CHANNELS)
+    iv, last = OBS_CHANNELS.index("v"), (H - 1) * PER_STEP  # the newest step's normalised channels
     with torch.no_grad():
         for m in lin:
             m.weight.zero_()

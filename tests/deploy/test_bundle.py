@@ -33,7 +33,7 @@ def test_runtimes_act_like_the_torch_policy(bundle, policy, states, runtime):
 
 
 def test_a_disagreeing_export_is_refused_and_nothing_is_written(tmp_path, policy, states, monkeypatch):
-    monkeypatch.setattr(bundle_mod, "LOGIT_TOLERANCE", 0.0)  # stricter than float32 export can be
+    monkeypatch.setattr(bundle_mod, "LOGIT_TOLERANCE", -1.0)  # a tolerance no export can meet
     out = tmp_path / "b"
     with pytest.raises(ValueError, match="refusing to write the bundle: onnx"):
         write_bundle(policy, out, states, DBC, SIGNALS, {})
@@ -95,3 +95,21 @@ def test_near_ties_may_take_either_code_but_decided_states_may_not(policy, state
     assert v.ok and v.n_ties >= 50
     big = verify(policy, ShiftedRuntime(policy, 0.5), states[:200])  # a real difference: refused
     assert not big.ok and big.max_logit_diff == pytest.approx(0.5, abs=1e-6)
+
+
+def test_exports_compute_the_slip_features_of_the_torch_policy(tmp_path, policy, states):
+    from pipeline.policy.act import Policy
+    from pipeline.policy.features import PER_STEP, state_dim
+    from pipeline.policy.nets import Actor
+
+    torch.manual_seed(0)
+    trained_like = Policy(Actor(state_dim(policy.h), (16,)).eval(), policy.obs_mean, policy.obs_std, policy.h)
+    x = trained_like.state(torch.as_tensor(states[:200])).view(200, policy.h, PER_STEP)
+    no_slip = x.clone()
+    no_slip[..., -4:] = 0.0
+    with torch.no_grad():  # the slip inputs move this actor's logits: an export without them would disagree
+        assert (trained_like.actor(x.flatten(1)) - trained_like.actor(no_slip.flatten(1))).abs().max() > 0.01
+    m = write_bundle(trained_like, tmp_path / "b", states, DBC, SIGNALS, {})
+    assert all(v["ok"] and v["code_agreement"] == 1.0 for v in m["verification"])
+    norm = json.loads((tmp_path / "b" / "normalisation.json").read_text())
+    assert len(norm["input"]["per_step"]) == PER_STEP and "1 - w_fl / v" in norm["input"]["per_step"][18]

@@ -9,12 +9,13 @@ import torch
 from pipeline.contract import OBS_CHANNELS
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy, PolicyController
+from pipeline.policy.features import state_dim
 from pipeline.policy.nets import Actor
 
 
 def _policy(h=4, hidden=(16,)):
     torch.manual_seed(0)
-    return Policy(Actor(h * 18, hidden), torch.linspace(0, 10, 18), torch.linspace(1, 3, 18), h)
+    return Policy(Actor(state_dim(h), hidden), torch.linspace(0, 10, 18), torch.linspace(1, 3, 18), h)
 
 
 def test_round_trip_acts_the_same_and_keeps_provenance(tmp_path):

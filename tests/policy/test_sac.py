@@ -139,8 +139,8 @@ def test_replay_buffer_wraps_and_samples_what_was_stored():
         ReplayBuffer(5, 3).sample(1)
 
 
-@pytest.mark.parametrize("n_step", [1, 4])
-def test_training_loop_runs_in_the_model_env_and_logs_every_term(tmp_path, n_step):
+@pytest.mark.parametrize(("n_step", "recorded_share"), [(1, 0.0), (4, 0.0), (2, 0.5)])
+def test_training_loop_runs_in_the_model_env_and_logs_every_term(tmp_path, n_step, recorded_share):
     from pipeline.dynamics.data import EpisodeSet
     from pipeline.dynamics.env import ModelEnv
     from pipeline.dynamics.model import DynamicsModel, ModelConfig
@@ -155,9 +155,13 @@ def test_training_loop_runs_in_the_model_env_and_logs_every_term(tmp_path, n_ste
     model = DynamicsModel(ModelConfig(h=4, hidden=8, fc=(8,), dropout=0.0)).eval()
     env = ModelEnv(model, data, 4, batch=8, h_max=20, seed=0)
     norm = {"obs_mean": torch.zeros(18), "obs_std": torch.ones(18) * 10}
-    agent, recs = train_policy(env, norm, 15.5, 2.68, PolicyTrainParams(envs=8, iterations=40, warmup_iterations=10,
-                                                                         eval_every=20, buffer=1000, n_step=n_step),
-                               SACParams(hidden=(16,), batch=32), progress=False)
+    tp = PolicyTrainParams(envs=8, iterations=40, warmup_iterations=10, eval_every=20, buffer=1000, n_step=n_step,
+                           recorded_share=recorded_share)
+    agent, recs = train_policy(env, norm, 15.5, 2.68, tp, SACParams(hidden=(16,), batch=32), progress=False,
+                               recorded=data)
+    if recorded_share:
+        with pytest.raises(ValueError, match="needs the recorded episodes"):
+            train_policy(env, norm, 15.5, 2.68, tp, SACParams(hidden=(16,), batch=32), progress=False)
     assert [r["iteration"] for r in recs] == [20, 40]
     last = recs[-1]
     for k in ("critic_loss", "actor_loss", "alpha", "entropy", "return", "reward_speed", "reward_yaw", "reward_slip"):

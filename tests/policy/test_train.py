@@ -11,6 +11,7 @@ from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.train import TrainParams, train
 from pipeline.policy.act import Policy
 from pipeline.policy.check import SimCheck
+from pipeline.policy.features import state_dim
 from pipeline.policy.model_check import controller_act, model_returns
 from pipeline.policy.nets import Actor
 from pipeline.policy.sac import SACParams
@@ -50,7 +51,7 @@ def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episode
 
 def test_best_tracker_keeps_frozen_copies_by_each_criterion():
     torch.manual_seed(0)
-    actor = Actor(2 * 18, (8,))
+    actor = Actor(state_dim(2), (8,))
     pol = Policy(actor, torch.zeros(18), torch.ones(18), 2)
     tracker = BestTracker()
     x = torch.randn(5, 2, 18)
@@ -103,7 +104,8 @@ def test_policy_params_are_validated_and_profiles_apply():
     paper = policy_config(apply_profile(base, "paper", ROOT))
     assert (paper.sac.gamma, paper.sac.tau, len(paper.seeds)) == (0.99, 0.005, 5)
     for bad, msg in (({"flux": 1}, "flux"), ({"output": "best"}, "output"), ({"seeds": []}, "seed"),
-                     ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"), ({"n_step": 0}, "n_step >= 1")):
+                     ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"), ({"n_step": 0}, "n_step >= 1"),
+                     ({"recorded_share": 1.0}, "recorded_share")):
         with pytest.raises(ValueError, match=msg):
             policy_config({"policy": {**base["policy"], **bad}})
 

@@ -1,0 +1,44 @@
+"""The policy's input: the normalised h-step window, flattened, plus every wheel's slip at every step.
+
+The rule, the ABS and the reward's slip band all act on ``eta_i = 1 - w_i / v``; a ReLU network fed only the
+normalised speeds has to learn that ratio (a 0.1-wide band at any speed from 30 to 100 km/h) before it can
+learn when to act on it. Handing it the slip per step and wheel (scaled by ``SLIP_SCALE`` so that the band is
+one unit wide, clipped to ``SLIP_CLIP``) puts the quantity the controllers act on in the input.
+The computation is plain tensor arithmetic, so the deployment exports (TorchScript, ONNX) carry it in their graph.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from pipeline.contract import OBS_CHANNELS, WHEEL_SPEED_CHANNELS
+
+I_V = OBS_CHANNELS.index("v")
+I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
+V_EPS_KMH = 1.0  #: below this speed the slip is 0 (the contract's standstill)
+SLIP_SCALE = 10.0  #: slip 0.1 -> 1 unit
+SLIP_CLIP = (-0.5, 1.5)  #: slip range kept (a locked wheel is 1; spinning up past the car is negative)
+PER_STEP = len(OBS_CHANNELS) + len(I_W)  #: input features per step of the window
+
+
+def state_dim(h: int) -> int:
+    """Width of the network input for an ``h``-step window."""
+    return h * PER_STEP
+
+
+def state_features(window: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """``(B, h * 22)`` from ``window (B, h, 18)`` in contract units and the per-channel ``mean``/``std``."""
+    v = window[..., I_V:I_V + 1]
+    moving = v > V_EPS_KMH
+    eta = torch.where(moving, 1.0 - window[..., I_W] / torch.where(moving, v, torch.ones_like(v)),
+                      torch.zeros_like(v))
+    slip = eta.clamp(*SLIP_CLIP) * SLIP_SCALE
+    return torch.cat([(window - mean) / std, slip], dim=-1).flatten(1)
+
+
+def input_layout() -> dict:
+    """How the input is built, for reimplementations (the deployment bundle's ``normalisation.json``)."""
+    return {"per_step": [f"({c} - mean) / std" for c in OBS_CHANNELS]
+            + [f"clip(1 - {w} / v, {SLIP_CLIP[0]}, {SLIP_CLIP[1]}) * {SLIP_SCALE:g} (0 when v <= {V_EPS_KMH:g} km/h)"
+               for w in WHEEL_SPEED_CHANNELS],
+            "order": "oldest step first, flattened step by step"}
