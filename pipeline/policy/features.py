@@ -12,13 +12,12 @@ from __future__ import annotations
 import torch
 
 from pipeline.contract import OBS_CHANNELS, WHEEL_SPEED_CHANNELS
+from pipeline.policy.reward import slip
 
-I_V = OBS_CHANNELS.index("v")
-I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
 V_EPS_KMH = 1.0  #: below this speed the slip is 0 (the contract's standstill)
 SLIP_SCALE = 10.0  #: slip 0.1 -> 1 unit
 SLIP_CLIP = (-0.5, 1.5)  #: slip range kept (a locked wheel is 1; spinning up past the car is negative)
-PER_STEP = len(OBS_CHANNELS) + len(I_W)  #: input features per step of the window
+PER_STEP = len(OBS_CHANNELS) + len(WHEEL_SPEED_CHANNELS)  #: input features per step of the window
 
 
 def state_dim(h: int) -> int:
@@ -28,12 +27,8 @@ def state_dim(h: int) -> int:
 
 def state_features(window: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
     """``(B, h * 22)`` from ``window (B, h, 18)`` in contract units and the per-channel ``mean``/``std``."""
-    v = window[..., I_V:I_V + 1]
-    moving = v > V_EPS_KMH
-    eta = torch.where(moving, 1.0 - window[..., I_W] / torch.where(moving, v, torch.ones_like(v)),
-                      torch.zeros_like(v))
-    slip = eta.clamp(*SLIP_CLIP) * SLIP_SCALE
-    return torch.cat([(window - mean) / std, slip], dim=-1).flatten(1)
+    scaled = slip(window, V_EPS_KMH).clamp(*SLIP_CLIP) * SLIP_SCALE
+    return torch.cat([(window - mean) / std, scaled], dim=-1).flatten(1)
 
 
 def input_layout() -> dict:

@@ -13,6 +13,8 @@ car moves are used (the part the policy controls).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from pipeline.contract import OBS_CHANNELS
@@ -68,8 +70,8 @@ class RecordedTransitions:
         steps = torch.arange(-(self.h - 1), 1, device=self.device)
         return self.obs[self.e[idx, None], end[:, None] + steps[None]]
 
-    def sample(self, n: int, v_aug: torch.Tensor, state, gen: torch.Generator | None = None
-               ) -> tuple[torch.Tensor, ...]:
+    def sample(self, n: int, v_aug: torch.Tensor, state: Callable[[torch.Tensor], torch.Tensor],
+               gen: torch.Generator | None = None) -> tuple[torch.Tensor, ...]:
         """``n`` uniform transitions as ``(s, a, r, s', terminal, discount)``; ``v_aug (n,)`` km/h shifts each
         one's speeds, ``state(window)`` makes the network input (``Policy.state``)."""
         idx = torch.randint(len(self), (n,), generator=gen, device=self.device)
