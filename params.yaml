@@ -71,6 +71,7 @@ policy:
   aug_high_kmh: 60.0
   eval_every: 750              # iterations per logged window (and simulator check)
   hidden: [256, 256]           # actor and critics FC(256, 256)
+  net: joint                   # joint: one MLP over the state (paper); wheel: one network shared by the 4 wheels
   gamma: 0.95                  # paper 0.99: Q needs ~5x more updates than 10 CPU minutes allow
   tau: 0.02                    # paper 0.005 (paper profile)
   lr: 0.0003

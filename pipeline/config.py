@@ -195,8 +195,10 @@ def policy_config(params: dict) -> PolicyConfig:
         keys = {f.name for f in dataclasses.fields(cls)} - {"seed"}
         parts[name] = _build(cls, {k: sec.pop(k) for k in list(sec) if k in keys}, "params policy")
     cfg = _build(PolicyConfig, {**sec, **parts}, "params policy")
-    if not cfg.seeds or cfg.output not in ("sim", "model"):
-        raise ValueError("params policy: need at least one seed, and output 'sim' or 'model'")
+    from pipeline.policy.nets import NETS
+
+    if not cfg.seeds or cfg.output not in ("sim", "model") or cfg.sac.net not in NETS:
+        raise ValueError(f"params policy: need at least one seed, output 'sim' or 'model', and net one of {NETS}")
     t = cfg.train
     if t.iterations < 1 or t.envs < 1 or t.n_step < 1 or t.aug_low_kmh > t.aug_high_kmh \
             or not 0.0 <= t.recorded_share < 1.0:

@@ -12,7 +12,7 @@ from pipeline.contract import OBS_CHANNELS
 from pipeline.fileio import atomic_path, read_artefact_config, write_json
 from pipeline.policy.act import Policy
 from pipeline.policy.features import state_dim
-from pipeline.policy.nets import Actor
+from pipeline.policy.nets import NETS, Actor
 
 WEIGHTS, CONFIG = "policy.pt", "config.json"
 FORMAT = "reinvbc-policy/2"  #: /2: the input carries the slip per step and wheel (features.py)
@@ -27,7 +27,7 @@ def save(policy: Policy, folder: str | Path, hidden: tuple[int, ...], extra: dic
     with atomic_path(folder / WEIGHTS) as tmp:
         torch.save(state, tmp)
     write_json(folder / CONFIG, {"format": FORMAT, "channels": list(OBS_CHANNELS), "h": policy.h,
-                                 "hidden": list(hidden), **(extra or {})})
+                                 "hidden": list(hidden), "net": policy.actor.kind, **(extra or {})})
     return folder
 
 
@@ -37,12 +37,15 @@ def load(folder: str | Path, device: str = "cpu") -> Policy:
     doc = read_artefact_config(folder, (WEIGHTS, CONFIG), FORMAT, list(OBS_CHANNELS), "policy")
     state = torch.load(folder / WEIGHTS, map_location=device, weights_only=True)
     h = int(doc["h"])
-    actor = Actor(state_dim(h), tuple(doc["hidden"])).to(device)
+    net = doc.get("net", "joint")  # configs written before the key existed hold joint networks
+    if net not in NETS:
+        raise ValueError(f"{folder}: unknown network kind {net!r} in {CONFIG} (this code knows {NETS})")
+    actor = Actor(state_dim(h), tuple(doc["hidden"]), net).to(device)
     try:
         actor.load_state_dict({k.removeprefix("actor."): v for k, v in state.items() if k.startswith("actor.")})
     except RuntimeError as exc:
-        raise ValueError(f"{folder}: the weights do not fit the saved config (h={h}, hidden={doc['hidden']}): "
-                         f"{str(exc).splitlines()[0]}") from None
+        raise ValueError(f"{folder}: the weights do not fit the saved config (h={h}, hidden={doc['hidden']}, "
+                         f"net={net}): {str(exc).splitlines()[0]}") from None
     return Policy(actor, state["obs_mean"], state["obs_std"], h)
 
 

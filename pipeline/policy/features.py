@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import torch
 
-from pipeline.contract import OBS_CHANNELS, WHEEL_SPEED_CHANNELS
+from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, WHEELS
 from pipeline.policy.reward import slip
 
 V_EPS_KMH = 1.0  #: below this speed the slip is 0 (the contract's standstill)
 SLIP_SCALE = 10.0  #: slip 0.1 -> 1 unit
 SLIP_CLIP = (-0.5, 1.5)  #: slip range kept (a locked wheel is 1; spinning up past the car is negative)
 PER_STEP = len(OBS_CHANNELS) + len(WHEEL_SPEED_CHANNELS)  #: input features per step of the window
+#: channels every wheel sees (the car's motion, the driver); the rest belong to one wheel each
+CAR_CHANNELS: tuple[str, ...] = tuple(c for c in OBS_CHANNELS if c not in (*WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS))
 
 
 def state_dim(h: int) -> int:
@@ -37,3 +39,19 @@ def input_layout() -> dict:
             + [f"clip(1 - {w} / v, {SLIP_CLIP[0]}, {SLIP_CLIP[1]}) * {SLIP_SCALE:g} (0 when v <= {V_EPS_KMH:g} km/h)"
                for w in WHEEL_SPEED_CHANNELS],
             "order": "oldest step first, flattened step by step"}
+
+
+def wheel_index() -> torch.Tensor:
+    """``(4, 13)`` positions within one step's features that make up each wheel's view: the car's channels, then
+    the wheel's own speed, pressure and slip."""
+    car = [OBS_CHANNELS.index(c) for c in CAR_CHANNELS]
+    own = [[OBS_CHANNELS.index(f"w_{w}"), OBS_CHANNELS.index(f"p_{w}"), len(OBS_CHANNELS) + i]
+           for i, w in enumerate(WHEELS)]
+    return torch.tensor([car + own[i] for i in range(len(WHEELS))])
+
+
+def wheel_views(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """Each wheel's view ``(B, 4, h * 13)`` of the input ``x (B, h * 22)`` (``index`` from :func:`wheel_index`),
+    oldest step first."""
+    steps = x.unflatten(1, (-1, PER_STEP))[:, :, index]  # (B, h, 4, 13)
+    return steps.permute(0, 2, 1, 3).flatten(2)

@@ -34,6 +34,7 @@ class SACParams:
     batch: int = 256
     target_entropy_fraction: float = 0.3
     init_alpha: float = 0.1
+    net: str = "joint"  #: actor/critic networks, ``nets.NETS``: one MLP over the state, or one shared by the wheels
 
 
 class SAC(torch.nn.Module):
@@ -42,8 +43,8 @@ class SAC(torch.nn.Module):
     def __init__(self, state_dim: int, p: SACParams) -> None:
         super().__init__()
         self.p = p
-        self.actor = Actor(state_dim, p.hidden)
-        self.q1, self.q2 = Critic(state_dim, p.hidden), Critic(state_dim, p.hidden)
+        self.actor = Actor(state_dim, p.hidden, p.net)
+        self.q1, self.q2 = Critic(state_dim, p.hidden, p.net), Critic(state_dim, p.hidden, p.net)
         self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
         for net in (self.q1_target, self.q2_target):
             net.requires_grad_(False)

@@ -97,13 +97,14 @@ def test_near_ties_may_take_either_code_but_decided_states_may_not(policy, state
     assert not big.ok and big.max_logit_diff == pytest.approx(0.5, abs=1e-6)
 
 
-def test_exports_compute_the_slip_features_of_the_torch_policy(tmp_path, policy, states):
+@pytest.mark.parametrize("net", ["joint", "wheel"])  # nets.NETS: the wheel network's views are in the graph too
+def test_exports_compute_the_slip_features_of_the_torch_policy(tmp_path, policy, states, net):
     from pipeline.policy.act import Policy
     from pipeline.policy.features import PER_STEP, state_dim
     from pipeline.policy.nets import Actor
 
     torch.manual_seed(0)
-    trained_like = Policy(Actor(state_dim(policy.h), (16,)).eval(), policy.obs_mean, policy.obs_std, policy.h)
+    trained_like = Policy(Actor(state_dim(policy.h), (16,), net).eval(), policy.obs_mean, policy.obs_std, policy.h)
     x = trained_like.state(torch.as_tensor(states[:200])).view(200, policy.h, PER_STEP)
     no_slip = x.clone()
     no_slip[..., -4:] = 0.0

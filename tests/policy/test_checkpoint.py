@@ -10,18 +10,20 @@ from pipeline.contract import OBS_CHANNELS
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy, PolicyController
 from pipeline.policy.features import state_dim
-from pipeline.policy.nets import Actor
+from pipeline.policy.nets import NETS, Actor
 
 
-def _policy(h=4, hidden=(16,)):
+def _policy(h=4, hidden=(16,), net="joint"):
     torch.manual_seed(0)
-    return Policy(Actor(state_dim(h), hidden), torch.linspace(0, 10, 18), torch.linspace(1, 3, 18), h)
+    return Policy(Actor(state_dim(h), hidden, net), torch.linspace(0, 10, 18), torch.linspace(1, 3, 18), h)
 
 
-def test_round_trip_acts_the_same_and_keeps_provenance(tmp_path):
-    pol = _policy()
+@pytest.mark.parametrize("net", NETS)
+def test_round_trip_acts_the_same_and_keeps_provenance(tmp_path, net):
+    pol = _policy(net=net)
     checkpoint.save(pol, tmp_path / "p", (16,), {"dataset_digest": "abc"})
     back = checkpoint.load(tmp_path / "p")
+    assert back.actor.kind == net
     windows = torch.randn(64, 4, 18) * 20
     assert np.array_equal(back.act(windows), pol.act(windows))
     assert checkpoint.read_config(tmp_path / "p")["dataset_digest"] == "abc"
@@ -45,6 +47,15 @@ def test_load_errors_say_what_is_wrong(tmp_path):
     (tmp_path / checkpoint.CONFIG).write_text(json.dumps({**doc, "format": "other/9"}))
     with pytest.raises(ValueError, match="format"):
         checkpoint.load(tmp_path)
+    (tmp_path / checkpoint.CONFIG).write_text(json.dumps({**doc, "net": "wheel"}))  # joint weights
+    with pytest.raises(ValueError, match="do not fit.*net=wheel"):
+        checkpoint.load(tmp_path)
+    (tmp_path / checkpoint.CONFIG).write_text(json.dumps({**doc, "net": "graph"}))
+    with pytest.raises(ValueError, match="unknown network kind 'graph'"):
+        checkpoint.load(tmp_path)
+    older = {k: v for k, v in doc.items() if k != "net"}  # written before the key existed: joint
+    (tmp_path / checkpoint.CONFIG).write_text(json.dumps(older))
+    assert checkpoint.load(tmp_path).actor.kind == "joint"
 
 
 def test_controller_keeps_the_h_step_window_oldest_first():

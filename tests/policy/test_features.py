@@ -3,9 +3,17 @@
 import numpy as np
 import torch
 
-from pipeline.contract import OBS_CHANNELS, WHEEL_SPEED_CHANNELS, slip_ratio
+from pipeline.contract import OBS_CHANNELS, WHEEL_SPEED_CHANNELS, WHEELS, slip_ratio
 from pipeline.policy.augment import augment
-from pipeline.policy.features import PER_STEP, SLIP_SCALE, state_dim, state_features
+from pipeline.policy.features import (
+    CAR_CHANNELS,
+    PER_STEP,
+    SLIP_SCALE,
+    state_dim,
+    state_features,
+    wheel_index,
+    wheel_views,
+)
 
 I_V = OBS_CHANNELS.index("v")
 I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
@@ -41,3 +49,18 @@ def test_speed_augmentation_shifts_the_slip_the_policy_sees_by_the_speed_share()
     x = _window(40.0, [36.0] * 4)  # slip 0.1 at 40 km/h
     seen = state_features(augment(x, torch.tensor([40.0])), torch.zeros(18), torch.ones(18)).view(3, PER_STEP)
     assert torch.allclose(seen[:, 18:], torch.full((3, 4), SLIP_SCALE * (1 - 76 / 80)))  # 4 km/h of 80 = 0.05
+
+
+def test_each_wheel_view_holds_the_cars_channels_and_only_its_own_speed_pressure_and_slip():
+    h = 3
+    f = torch.arange(2 * state_dim(h), dtype=torch.float32).view(2, state_dim(h))  # every feature its own value
+    views = wheel_views(f, wheel_index())
+    per = len(CAR_CHANNELS) + 3
+    assert views.shape == (2, 4, h * per)
+    steps = f.view(2, h, PER_STEP)
+    for i, w in enumerate(WHEELS):
+        got = views[:, i].view(2, h, per)
+        assert torch.equal(got[..., :len(CAR_CHANNELS)], steps[..., [OBS_CHANNELS.index(c) for c in CAR_CHANNELS]])
+        own = [OBS_CHANNELS.index(f"w_{w}"), OBS_CHANNELS.index(f"p_{w}"), len(OBS_CHANNELS) + i]
+        assert torch.equal(got[..., len(CAR_CHANNELS):], steps[..., own])  # oldest step first, like the input
+    assert set(CAR_CHANNELS) == set(OBS_CHANNELS) - {c for c in OBS_CHANNELS if c[:2] in ("w_", "p_")}

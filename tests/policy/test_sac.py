@@ -9,9 +9,19 @@ import torch
 from pipeline.contract import joint_action, reward_terms
 from pipeline.policy.augment import augment
 from pipeline.policy.buffer import ReplayBuffer
-from pipeline.policy.nets import joint_log_probs
+from pipeline.policy.features import state_dim
+from pipeline.policy.nets import NETS, joint_log_probs
 from pipeline.policy.reward import reward_terms as torch_reward
 from pipeline.policy.sac import SAC, SACParams
+
+S = state_dim(1)  #: the networks read h-step windows of features; the toy problems use one step
+
+
+def _states(n: int, channel: int) -> torch.Tensor:
+    """``n`` copies of a toy state: feature ``channel`` (one of the car's channels, which every wheel sees) set."""
+    s = torch.zeros(n, S)
+    s[:, channel] = 1.0
+    return s
 
 
 def test_joint_distribution_equals_brute_force_over_256_actions():
@@ -31,8 +41,8 @@ def test_joint_distribution_equals_brute_force_over_256_actions():
 
 def test_soft_value_and_target_by_brute_force():
     torch.manual_seed(0)
-    agent = SAC(5, SACParams(hidden=(16,)))
-    s = torch.randn(4, 5)
+    agent = SAC(S, SACParams(hidden=(16,)))
+    s = torch.randn(4, S)
     probs, logp = agent.policy(s)
     q = torch.min(agent.q1_target(s), agent.q2_target(s))
     brute = torch.stack([sum(probs[i, a] * (q[i, a] - agent.alpha * logp[i, a]) for a in range(256))
@@ -49,38 +59,39 @@ def _bandit_reward(a: torch.Tensor, best: int) -> torch.Tensor:
     return 0.2 * match.sum(-1) + 0.2 * (match[:, 0] & match[:, 1])
 
 
-def _bandit(best: int, steps: int, fraction: float = 0.3):
+def _bandit(best: int, steps: int, fraction: float = 0.3, net: str = "joint"):
     """One-step episodes (terminal), reward :func:`_bandit_reward`: uniquely best joint action ``best``."""
     torch.manual_seed(1)
-    agent = SAC(2, SACParams(hidden=(64, 64), lr=3e-3, target_entropy_fraction=fraction, init_alpha=0.05))
+    agent = SAC(S, SACParams(hidden=(64, 64), lr=3e-3, target_entropy_fraction=fraction, init_alpha=0.05, net=net))
     gen = torch.Generator().manual_seed(0)
     for _ in range(steps):
-        s = torch.ones(512, 2)
+        s = _states(512, 0)
         a = torch.randint(0, 256, (512,), generator=gen)
         r = _bandit_reward(a, best)
         agent.update(s, a, r, s, torch.ones(512))
     return agent
 
 
-def test_bandit_learns_the_one_rewarded_joint_action():
+@pytest.mark.parametrize("net", NETS)  # the shared wheel network tells the wheels apart by their offsets
+def test_bandit_learns_the_one_rewarded_joint_action(net):
     best = int(joint_action(torch.tensor([2, 0, 1, 3]).numpy()))
-    agent = _bandit(best, 250)
+    agent = _bandit(best, 250, net=net)
     with torch.no_grad():
-        probs, _ = agent.policy(torch.ones(1, 2))
+        probs, _ = agent.policy(_states(1, 0))
     assert int(probs.argmax()) == best and float(probs[0, best]) > 0.3
-    assert agent.act(torch.ones(1, 2), deterministic=True).tolist() == [[2, 0, 1, 3]]
+    assert agent.act(_states(1, 0), deterministic=True).tolist() == [[2, 0, 1, 3]]
     # the terminal Q of the best action approaches its reward (no bootstrap at a terminal)
-    assert float(agent.q1(torch.ones(1, 2))[0, best]) == pytest.approx(1.0, abs=0.15)
+    assert float(agent.q1(_states(1, 0))[0, best]) == pytest.approx(1.0, abs=0.15)
 
 
 @pytest.mark.parametrize("fraction,rises", [(0.999, True), (0.01, False)])
 def test_temperature_moves_towards_the_target_entropy(fraction, rises):
     torch.manual_seed(3)
-    agent = SAC(2, SACParams(hidden=(16,), lr=1e-2, target_entropy_fraction=fraction, init_alpha=0.1))
-    _, logp = agent.policy(torch.ones(1, 2))
+    agent = SAC(S, SACParams(hidden=(16,), lr=1e-2, target_entropy_fraction=fraction, init_alpha=0.1))
+    _, logp = agent.policy(_states(1, 0))
     entropy = float(-(logp.exp() * logp).sum())
     assert 0.01 * math.log(256) < entropy < 0.999 * math.log(256)  # a fresh, near-uniform policy: between both
-    s = torch.ones(64, 2)
+    s = _states(64, 0)
     for _ in range(20):
         agent.update(s, torch.zeros(64, dtype=torch.long), torch.zeros(64), s, torch.ones(64))
     assert (agent.alpha.item() > 0.1) == rises
@@ -90,8 +101,8 @@ def test_two_state_chain_bootstraps_through_time_and_not_through_terminals():
     # s0 --any--> s1 (r=0), s1 --any--> end (r=1, terminal): Q(s0) ~ gamma * V(s1), V(s1) ~ 1 + entropy bonus
     torch.manual_seed(2)
     p = SACParams(hidden=(32, 32), lr=3e-3, gamma=0.9, init_alpha=1e-3, target_entropy_fraction=0.05, tau=0.05)
-    agent = SAC(2, p)
-    s0, s1 = torch.tensor([[1.0, 0.0]]).repeat(128, 1), torch.tensor([[0.0, 1.0]]).repeat(128, 1)
+    agent = SAC(S, p)
+    s0, s1 = _states(128, 0), _states(128, 5)  # channels v and ax
     gen = torch.Generator().manual_seed(1)
     for _ in range(400):
         a = torch.randint(0, 256, (128,), generator=gen)

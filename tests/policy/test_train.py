@@ -105,7 +105,7 @@ def test_policy_params_are_validated_and_profiles_apply():
     assert (paper.sac.gamma, paper.sac.tau, len(paper.seeds)) == (0.99, 0.005, 5)
     for bad, msg in (({"flux": 1}, "flux"), ({"output": "best"}, "output"), ({"seeds": []}, "seed"),
                      ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"), ({"n_step": 0}, "n_step >= 1"),
-                     ({"recorded_share": 1.0}, "recorded_share")):
+                     ({"recorded_share": 1.0}, "recorded_share"), ({"net": "graph"}, "net one of")):
         with pytest.raises(ValueError, match=msg):
             policy_config({"policy": {**base["policy"], **bad}})
 
