@@ -103,6 +103,32 @@ def test_random_is_uniform_and_seeded():
     assert np.all(np.abs(counts - 0.25) < 0.03)
 
 
+def test_random_hold_keeps_each_draw_for_a_tenth_to_half_a_second_and_releases_the_brakes_for_long():
+    a = _run("high_adhesion_straight", 40, "random_hold", seeds=(5, 6))
+    b = _run("high_adhesion_straight", 40, "random_hold", seeds=(6,))
+    assert np.array_equal(a.commands[1], b.commands[0])  # seeded per episode, whatever else is in the batch
+    lo, _ = make_controller("random_hold").HOLD_STEPS
+    held = []
+    for run in a.commands:
+        for wheel in run.T:
+            change = np.flatnonzero(np.diff(wheel)) + 1
+            held += np.diff(np.concatenate([[0], change])).tolist()  # run lengths before each change
+    assert min(held) >= lo and np.mean(held) > 2 * lo  # a redraw may repeat the code: runs can be longer
+    counts = np.bincount(a.commands.ravel(), minlength=4) / a.commands.size
+    assert np.all(counts > 0.1)
+    # what `random` never shows the model: a wheel's pressure near zero for 0.3 s or more while the driver brakes
+    def longest_release_s(tr):
+        low = np.stack([(tr.channel(f"p_{w}") < 0.5) & (tr.channel("f_brake") > 100) for w in ("fl", "fr", "rl", "rr")])
+        run = best = np.zeros(low.shape[:2])
+        for k in range(low.shape[-1]):
+            run = np.where(low[..., k], run + 1, 0)
+            best = np.maximum(best, run)
+        return best.max() * tr.dt_frame
+
+    assert longest_release_s(a) >= 0.3 > 0.15 >= longest_release_s(_run("high_adhesion_straight", 40, "random",
+                                                                         seeds=(5, 6)))
+
+
 def test_same_seed_same_outputs_and_batch_equals_single_runs():
     names = [("split_friction_straight", 40), ("low_adhesion_straight", 55), ("high_adhesion_curve", 30)]
     specs = [make_episode(n, v, seed=10 + i) for i, (n, v) in enumerate(names)]

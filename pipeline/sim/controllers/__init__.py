@@ -1,4 +1,5 @@
-"""Braking controllers of the simulator: ``no_control``, the paper's ``rule``, ``random`` and a Bosch-style ``abs``.
+"""Braking controllers of the simulator: ``no_control``, the paper's ``rule``, ``random``, ``random_hold`` (random
+codes held 0.1–0.5 s) and a Bosch-style ``abs``.
 
 Every controller sees only what the car's computer sees: the measured 50 Hz observation ``(B, 18)`` in contract
 channel order, and answers valve codes ``(B, 4)``. The learned policy plugs in through the same interface.
@@ -7,12 +8,13 @@ channel order, and answers valve codes ``(B, 4)``. The learned policy plugs in t
 from __future__ import annotations
 
 from pipeline.sim.controllers.abs import AbsController, AbsParams
-from pipeline.sim.controllers.base import Controller, NoControl, RandomController, RuleController
+from pipeline.sim.controllers.base import Controller, NoControl, RandomController, RandomHoldController, RuleController
 
 CONTROLLERS: dict[str, type[Controller]] = {
     "no_control": NoControl,
     "rule": RuleController,
     "random": RandomController,
+    "random_hold": RandomHoldController,
     "abs": AbsController,
 }
 
@@ -26,4 +28,4 @@ def make_controller(name: str) -> Controller:
 
 
 __all__ = ["CONTROLLERS", "AbsController", "AbsParams", "Controller", "NoControl", "RandomController",
-           "RuleController", "make_controller"]
+           "RandomHoldController", "RuleController", "make_controller"]

@@ -1,4 +1,4 @@
-"""The controller interface and the three simple controllers of the paper's data collection."""
+"""The controller interface, the three simple controllers of the paper's data collection, and a held random one."""
 
 from __future__ import annotations
 
@@ -60,3 +60,25 @@ class RandomController(Controller):
         u = noise.integers(self.seeds, self.n, 4, 4, stream=7)
         self.n += 1
         return u
+
+
+class RandomHoldController(Controller):
+    """A uniform random code per wheel, each held for a uniform random ``HOLD_STEPS`` steps (0.1–0.5 s at 50 Hz),
+    reproducible from the episode seed. Unlike ``random`` (a new code every step, so the pressure never stays
+    released or built up for long) it shows the model sustained releases and holds while the driver brakes."""
+
+    name = "random_hold"
+    HOLD_STEPS = (5, 25)  #: inclusive range of steps a drawn code is kept
+
+    def reset(self, seeds: np.ndarray) -> None:
+        super().reset(seeds)
+        self.code = np.zeros((len(self.seeds), 4), dtype=np.int64)
+        self.left = np.zeros((len(self.seeds), 4), dtype=np.int64)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        lo, hi = self.HOLD_STEPS
+        new = self.left <= 0
+        self.code = np.where(new, noise.integers(self.seeds, self.n, 4, 4, stream=8), self.code)
+        self.left = np.where(new, lo + noise.integers(self.seeds, self.n, 4, hi - lo + 1, stream=9), self.left) - 1
+        self.n += 1
+        return self.code.copy()
