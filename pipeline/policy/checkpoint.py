@@ -12,7 +12,7 @@ from pipeline.contract import OBS_CHANNELS
 from pipeline.fileio import atomic_path, read_artefact_config, write_json
 from pipeline.policy.act import Policy
 from pipeline.policy.features import state_dim
-from pipeline.policy.nets import NETS, Actor
+from pipeline.policy.nets import Actor
 
 WEIGHTS, CONFIG = "policy.pt", "config.json"
 FORMAT = "reinvbc-policy/2"  #: /2: the input carries the slip per step and wheel (features.py)
@@ -38,9 +38,10 @@ def load(folder: str | Path, device: str = "cpu") -> Policy:
     state = torch.load(folder / WEIGHTS, map_location=device, weights_only=True)
     h = int(doc["h"])
     net = doc.get("net", "joint")  # configs written before the key existed hold joint networks
-    if net not in NETS:
-        raise ValueError(f"{folder}: unknown network kind {net!r} in {CONFIG} (this code knows {NETS})")
-    actor = Actor(state_dim(h), tuple(doc["hidden"]), net).to(device)
+    try:
+        actor = Actor(state_dim(h), tuple(doc["hidden"]), net).to(device)
+    except ValueError as exc:  # an unknown network kind
+        raise ValueError(f"{folder}/{CONFIG}: {exc}") from None
     try:
         actor.load_state_dict({k.removeprefix("actor."): v for k, v in state.items() if k.startswith("actor.")})
     except RuntimeError as exc:
