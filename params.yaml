@@ -2,7 +2,7 @@
 # Profiles (profiles/*.yaml) overlay these values: `reinvbc params --profile tiny --write params.yaml`.
 collect:
   campaign: paper36            # folder under data/raw/
-  controllers: [rule, random]  # the paper's data-collection policies (also: random_hold, see bench/RESULTS.md)
+  controllers: [rule, random]  # the paper's data-collection policies (also: random_hold[_all], bench/RESULTS.md)
   scenarios: [high_adhesion_straight, low_adhesion_straight, split_friction_straight]
   runs_per_cell: 6             # per controller x surface: 5 train + 1 validation (36 runs)
   val_runs_per_cell: 1

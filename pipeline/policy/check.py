@@ -58,6 +58,23 @@ class SimCheck:
         return self.run(make_controller(name))
 
 
+def target(scores: dict[str, dict[str, float]], policy: str = "policy",
+           to_beat: tuple[str, ...] = ("rule", "no_control")) -> dict[str, float]:
+    """The policy issue's acceptance test on the check's numbers: per surface, ``target.<surface>`` is 1.0 when
+    ``policy`` stops shorter (m) than every controller in ``to_beat``, else 0.0; ``target.met`` when it does on all
+    of them; ``target.margin_<surface>`` (m, positive = shorter than the best of them). Deviation does not enter:
+    on split friction ``rule`` and ``no_control`` spin the car (``bench/rule_family.py``), read it beside the
+    score."""
+    out: dict[str, float] = {}
+    surfaces = [k.removeprefix("sim.distance_") for k in scores[policy] if k.startswith("sim.distance_")]
+    for s in surfaces:
+        margin = min(scores[b][f"sim.distance_{s}"] for b in to_beat) - scores[policy][f"sim.distance_{s}"]
+        out[f"target.margin_{s}"] = margin
+        out[f"target.{s}"] = float(margin > 0)
+    out["target.met"] = float(all(out[f"target.{s}"] for s in surfaces))
+    return out
+
+
 def episode_return(trace: Trace, i: int) -> float:
     """The contract's reward of episode ``i`` summed over the 50 Hz steps from brake onset until standstill."""
     car = trace.sim_config.car

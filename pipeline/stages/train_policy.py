@@ -33,7 +33,7 @@ from pipeline.dynamics.env import ModelEnv
 from pipeline.fileio import atomic_dir, write_json
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy
-from pipeline.policy.check import SimCheck
+from pipeline.policy.check import SimCheck, target
 from pipeline.policy.curves import CURVE_KEYS, plot_curves
 from pipeline.policy.model_check import controller_act, model_returns
 from pipeline.policy.train import train_policy
@@ -94,6 +94,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         plot_curves(rows, tmp / "learning_curves.png", baselines)
         final = checkpoint.load(tmp)
         scores = {**baselines, "policy": check.policy(final)}
+        scores["policy"] |= target(scores)
         env = ModelEnv(model, train_eps, model.cfg.h, MODEL_CHECK_EPISODES, cfg.train.h_max, seed=0, device=device,
                        braking_starts=True)
         for name, act in _actors(final).items():
@@ -161,6 +162,11 @@ def checks_table(scores: dict[str, dict[str, float]]) -> str:
     out = ["| controller | " + " | ".join(c[1] for c in cols) + " |", "|---|" + "---|" * len(cols)]
     for name, res in scores.items():
         out.append(f"| {name} | " + " | ".join(f"{res.get(k, float('nan')):.3g}" for k, _ in cols) + " |")
+    if "target.met" in scores.get("policy", {}):
+        pol = scores["policy"]
+        verdict = ", ".join(f"{s} {'yes' if pol[f'target.{s}'] else 'no'} ({pol[f'target.margin_{s}']:+.2f} m)"
+                            for s in (k.removeprefix("target.margin_") for k in pol if k.startswith("target.margin_")))
+        out.append(f"\nShorter than both rule and no_control (the policy issue's target): {verdict}.")
     return "\n".join(out) + "\n"
 
 

@@ -159,7 +159,11 @@ def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
     assert set(checks) == {"rule", "no_control", "abs", "policy"}
     assert checks["abs"]["sim.lockup_share"] == 0 and checks["no_control"]["sim.lockup_share"] == 1
     assert all(c["model.length"] > 0 for c in checks.values())
+    to_beat = min(checks["rule"]["sim.distance_high"], checks["no_control"]["sim.distance_high"])
+    assert checks["policy"]["target.margin_high"] == pytest.approx(to_beat - checks["policy"]["sim.distance_high"])
+    assert "Shorter than both rule and no_control" in (out / "checks.md").read_text()
     metrics = json.loads((dst / "metrics" / "policy.json").read_text())
+    assert metrics["policy.target.met"] in (0.0, 1.0)
     assert metrics["policy.registered_version"] == 1
 
     import mlflow

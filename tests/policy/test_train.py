@@ -10,7 +10,7 @@ from pipeline.dynamics.env import ModelEnv
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.train import TrainParams, train
 from pipeline.policy.act import Policy
-from pipeline.policy.check import SimCheck
+from pipeline.policy.check import SimCheck, target
 from pipeline.policy.features import state_dim
 from pipeline.policy.model_check import controller_act, model_returns
 from pipeline.policy.nets import Actor
@@ -80,6 +80,20 @@ def test_sim_check_scores_abs_above_the_locking_controllers():
     assert none["sim.return"] < rule["sim.return"] < 0
     high = SimCheck(seeds=(1,), scenarios=("high_adhesion_straight",))
     assert high.baseline("no_control")["sim.return"] < high.baseline("abs")["sim.return"]
+
+
+def test_target_says_per_surface_whether_the_policy_stops_shorter_than_every_baseline():
+    def car(high, low):
+        return {"sim.distance_high": high, "sim.distance_low": low, "sim.deviation_max": 1.0}
+
+    scores = {"rule": car(6.6, 19.2), "no_control": car(8.4, 18.8), "policy": car(6.5, 18.9)}
+    t = target(scores)
+    assert t["target.high"] == 1.0 and t["target.low"] == 0.0 and t["target.met"] == 0.0
+    assert t["target.margin_high"] == pytest.approx(0.1) and t["target.margin_low"] == pytest.approx(-0.1)
+    scores["policy"] = car(6.5, 18.7)
+    assert target(scores)["target.met"] == 1.0
+    assert checks_table({**scores, "policy": scores["policy"] | target(scores)}).rstrip().endswith(
+        "high yes (+0.10 m), low yes (+0.10 m).")
 
 
 def test_model_returns_follow_the_reward_and_the_controller(model, episodes):

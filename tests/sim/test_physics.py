@@ -94,6 +94,38 @@ def test_rule_commands_follow_its_thresholds_exactly():
     assert rule.act(obs)[:, 0].tolist() == [3, 1, 0, 2, 3]
 
 
+def test_rule_anticipation_acts_on_the_slip_extrapolated_ahead():
+    from pipeline.sim.controllers import RuleController
+
+    def obs(eta):
+        o = np.zeros((len(eta), 18))
+        o[:, 0] = 40.0
+        o[:, 1:5] = (40.0 * (1 - np.asarray(eta)))[:, None]
+        return o
+
+    paper, ahead = RuleController(), RuleController(anticipation=1.0)
+    for c in (paper, ahead):
+        c.reset(np.arange(3))
+        first = c.act(obs([0.08, 0.25, 0.15]))[:, 0].tolist()
+        assert first == [1, 2, 0]  # nothing to extrapolate from on the first step
+    # rising 0.08 -> 0.15 reads 0.22 one step ahead (release early); falling 0.25 -> 0.19 reads 0.13 (hold);
+    # steady 0.15 stays 0.15
+    assert paper.act(obs([0.15, 0.19, 0.15]))[:, 0].tolist() == [0, 0, 0]
+    assert ahead.act(obs([0.15, 0.19, 0.15]))[:, 0].tolist() == [2, 0, 0]
+    with pytest.raises(ValueError, match="must rise"):
+        RuleController(thresholds=(0.1, 0.1, 0.2))
+
+
+def test_anticipating_the_slip_stops_the_rule_shorter_on_low_friction():
+    # bench/rule_family.py: releasing a step early keeps low-friction wheels out of the locked branch
+    from pipeline.sim.controllers import RuleController
+
+    specs = [make_episode("low_adhesion_straight", 40, seed=s) for s in (1, 2)]
+    paper = np.mean([m.distance_m for m in run_episodes(specs, RuleController()).all_metrics()])
+    ahead = np.mean([m.distance_m for m in run_episodes(specs, RuleController(anticipation=1.0)).all_metrics()])
+    assert ahead < paper - 0.5
+
+
 def test_random_is_uniform_and_seeded():
     a = _run("high_adhesion_straight", 40, "random", seeds=(5, 6))
     b = _run("high_adhesion_straight", 40, "random", seeds=(5, 6))
@@ -186,3 +218,20 @@ def test_a_car_that_never_stops_is_recorded_whole_and_reported_as_not_stopped():
     assert tr.n_frames[0] == tr.frames.shape[1]
     m = tr.metrics(0)
     assert not m.stopped and m.distance_m > 25.0
+
+
+def test_random_hold_all_releases_all_four_wheels_together_which_per_wheel_holds_do_not():
+    def all_released_s(tr):  # longest time every wheel's pressure is near zero while the driver brakes
+        low = np.stack([tr.channel(f"p_{w}") < 0.5 for w in ("fl", "fr", "rl", "rr")]).all(0)
+        low &= tr.channel("f_brake") > 100
+        run = best = np.zeros(low.shape[0])
+        for k in range(low.shape[-1]):
+            run = np.where(low[:, k], run + 1, 0)
+            best = np.maximum(best, run)
+        return best.max() * tr.dt_frame
+
+    together = _run("high_adhesion_straight", 40, "random_hold_all", seeds=(5, 6))
+    assert (together.commands == together.commands[..., :1]).all()  # one code for the four wheels
+    assert np.mean(np.diff(together.commands[0, :, 0]) != 0) < 1 / 5  # still held, a change at most every 5 steps
+    assert all_released_s(together) >= 0.3
+    assert all_released_s(_run("high_adhesion_straight", 40, "random_hold", seeds=(5, 6))) < 0.1

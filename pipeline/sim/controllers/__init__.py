@@ -1,5 +1,6 @@
 """Braking controllers of the simulator: ``no_control``, the paper's ``rule``, ``random``, ``random_hold`` (random
-codes held 0.1–0.5 s) and a Bosch-style ``abs``.
+codes held 0.1–0.5 s per wheel), ``random_hold_all`` (the same, one draw for all four wheels) and a Bosch-style
+``abs``.
 
 Every controller sees only what the car's computer sees: the measured 50 Hz observation ``(B, 18)`` in contract
 channel order, and answers valve codes ``(B, 4)``. The learned policy plugs in through the same interface.
@@ -8,13 +9,21 @@ channel order, and answers valve codes ``(B, 4)``. The learned policy plugs in t
 from __future__ import annotations
 
 from pipeline.sim.controllers.abs import AbsController, AbsParams
-from pipeline.sim.controllers.base import Controller, NoControl, RandomController, RandomHoldController, RuleController
+from pipeline.sim.controllers.base import (
+    Controller,
+    NoControl,
+    RandomController,
+    RandomHoldAllController,
+    RandomHoldController,
+    RuleController,
+)
 
 CONTROLLERS: dict[str, type[Controller]] = {
     "no_control": NoControl,
     "rule": RuleController,
     "random": RandomController,
     "random_hold": RandomHoldController,
+    "random_hold_all": RandomHoldAllController,
     "abs": AbsController,
 }
 
@@ -28,4 +37,4 @@ def make_controller(name: str) -> Controller:
 
 
 __all__ = ["CONTROLLERS", "AbsController", "AbsParams", "Controller", "NoControl", "RandomController",
-           "RandomHoldController", "RuleController", "make_controller"]
+           "RandomHoldAllController", "RandomHoldController", "RuleController", "make_controller"]

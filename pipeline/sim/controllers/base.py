@@ -1,4 +1,4 @@
-"""The controller interface, the three simple controllers of the paper's data collection, and a held random one."""
+"""The controller interface, the three simple controllers of the paper's data collection, and held random ones."""
 
 from __future__ import annotations
 
@@ -39,15 +39,30 @@ class RuleController(Controller):
     """The paper's data-collection rule (Section "Data Collection") on measured slip ``eta = 1 - w/v``.
 
     ``eta < 0.03`` → no control (3); ``< 0.1`` → increase (1); ``< 0.2`` → hold (0); else decrease (2).
+
+    Not the paper's, for studies of what the valve codes can do (``bench/rule_family.py``): other ``thresholds``
+    (dimensionless slip), and ``anticipation`` (in 20 ms control steps): the rule then acts on the slip
+    extrapolated that many steps ahead, ``eta + anticipation * (eta - eta_previous)``. The defaults are the
+    paper's rule.
     """
 
     name = "rule"
-    thresholds = (0.03, 0.1, 0.2)
+
+    def __init__(self, thresholds: tuple[float, float, float] = (0.03, 0.1, 0.2), anticipation: float = 0.0) -> None:
+        if not 0.0 <= thresholds[0] < thresholds[1] < thresholds[2]:
+            raise ValueError(f"rule thresholds must rise from >= 0, got {thresholds}")
+        self.thresholds, self.anticipation = tuple(thresholds), float(anticipation)
+
+    def reset(self, seeds: np.ndarray) -> None:
+        super().reset(seeds)
+        self.previous: np.ndarray | None = None
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         eta = slip_ratio(obs[:, I_V], obs[:, I_W], V_EPS_KMH)
+        ahead = eta if self.previous is None else eta + self.anticipation * (eta - self.previous)
+        self.previous = eta
         t1, t2, t3 = self.thresholds
-        return np.select([eta < t1, eta < t2, eta < t3], [Valve.NO_CONTROL, Valve.INCREASE, Valve.HOLD],
+        return np.select([ahead < t1, ahead < t2, ahead < t3], [Valve.NO_CONTROL, Valve.INCREASE, Valve.HOLD],
                          Valve.DECREASE).astype(np.int64)
 
 
@@ -69,6 +84,7 @@ class RandomHoldController(Controller):
 
     name = "random_hold"
     HOLD_STEPS = (5, 25)  #: inclusive range of steps a drawn code is kept
+    together = False  #: one draw for all four wheels (``random_hold_all``) instead of one per wheel
 
     def reset(self, seeds: np.ndarray) -> None:
         super().reset(seeds)
@@ -77,8 +93,20 @@ class RandomHoldController(Controller):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         lo, hi = self.HOLD_STEPS
+        k = 1 if self.together else 4
         new = self.left <= 0
-        self.code = np.where(new, noise.integers(self.seeds, self.n, 4, 4, stream=8), self.code)
-        self.left = np.where(new, lo + noise.integers(self.seeds, self.n, 4, hi - lo + 1, stream=9), self.left) - 1
+        code = noise.integers(self.seeds, self.n, k, 4, stream=8)
+        hold = lo + noise.integers(self.seeds, self.n, k, hi - lo + 1, stream=9)
+        self.code = np.where(new, code, self.code)  # (B, 1) draws broadcast over the four wheels
+        self.left = np.where(new, hold, self.left) - 1
         self.n += 1
         return self.code.copy()
+
+
+class RandomHoldAllController(RandomHoldController):
+    """``random_hold`` with one draw for all four wheels: the same code, held 0.1–0.5 s, on every wheel — so the
+    logs also show all four pressures released (or held) together while the driver brakes, which wheel-by-wheel
+    draws almost never do (one in 256 holds)."""
+
+    name = "random_hold_all"
+    together = True
