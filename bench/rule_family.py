@@ -14,7 +14,7 @@ import itertools
 import platform
 import time
 
-from pipeline.policy.check import SimCheck
+from pipeline.policy.check import SimCheck, target
 from pipeline.sim.controllers import RuleController, make_controller
 from pipeline.sim.scenarios import IN_DISTRIBUTION, make_episode
 
@@ -50,10 +50,7 @@ def main() -> None:
     for n, r in base.items():
         print(row(n, r))
 
-    def to_beat(s: str) -> float:
-        return min(base["rule"][f"sim.distance_{s}"], base["no_control"][f"sim.distance_{s}"])
-
-    beat = {v: r for v, r in grid.items() if all(r[f"sim.distance_{s}"] < to_beat(s) for s in SURFACES)}
+    beat = {v: r for v, r in grid.items() if target({**base, "variant": r}, "variant")["target.met"]}
     print(f"\n## {len(beat)} of {len(grid)} variants beat rule and no_control on all three distances "
           "(thresholds t1, t2, t3; anticipation in steps)")
     print(head)

@@ -97,7 +97,7 @@ class RandomHoldController(Controller):
         new = self.left <= 0
         code = noise.integers(self.seeds, self.n, k, 4, stream=8)
         hold = lo + noise.integers(self.seeds, self.n, k, hi - lo + 1, stream=9)
-        self.code = np.where(new, code, self.code)  # (B, 1) draws broadcast over the four wheels
+        self.code = np.where(new, code, self.code)  # together: the (B, 1) draws broadcast over the wheels
         self.left = np.where(new, hold, self.left) - 1
         self.n += 1
         return self.code.copy()
