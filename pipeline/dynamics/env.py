@@ -20,6 +20,14 @@ I_FB = OBS_CHANNELS.index("f_brake")
 BRAKING_N = 30.0
 
 
+def onset_index(obs: torch.Tensor, h: int) -> torch.Tensor:
+    """Per episode of ``obs (E, T, 18)`` the first 50 Hz step with braking (pedal force above ``BRAKING_N`` N), at
+    least ``h - 1`` (a full window behind it)."""
+    braking = obs[..., I_FB] > BRAKING_N
+    first = torch.where(braking.any(1), braking.float().argmax(1), torch.zeros(len(obs), dtype=torch.long))
+    return first.clamp(min=h - 1)
+
+
 class ModelEnv:
     """Batched roll-outs in a learned dynamics model."""
 

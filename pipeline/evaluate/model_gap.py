@@ -21,7 +21,7 @@ import torch
 
 from pipeline.contract import DT_CONTROL, KMH_PER_MS, OBS_CHANNELS, WHEELS
 from pipeline.dynamics.data import EpisodeSet
-from pipeline.dynamics.env import BRAKING_N, I_FB, I_V, ModelEnv
+from pipeline.dynamics.env import I_V, ModelEnv, onset_index
 from pipeline.dynamics.validate import Rollable
 from pipeline.sim.runner import Trace
 
@@ -36,13 +36,6 @@ def grid_episodes(trace: Trace) -> EpisodeSet:
     length = np.minimum((trace.n_frames + 1) // 2, t)
     return EpisodeSet([f"{s.scenario}/{s.seed}" for s in trace.specs], torch.as_tensor(obs[:, :t]),
                       torch.as_tensor(trace.commands[:, :t]), torch.as_tensor(length))
-
-
-def onset_index(obs: torch.Tensor, h: int) -> torch.Tensor:
-    """Per episode the first 50 Hz step with braking (pedal force above 30 N), at least ``h - 1``."""
-    braking = obs[..., I_FB] > BRAKING_N
-    first = torch.where(braking.any(1), braking.float().argmax(1), torch.zeros(len(obs), dtype=torch.long))
-    return first.clamp(min=h - 1)
 
 
 def distance_to_stop(v_kmh: np.ndarray, dt: float = DT_CONTROL, v_eps: float = V_EPS_KMH) -> tuple[float, float]:

@@ -1,6 +1,7 @@
 """Stage ``train_dynamics``: the causal-graph GRU model, its two baselines, and the validation the paper shows.
 
-Outputs ``data/dynamics/`` (``model.pt`` + ``config.json``, ``validation.json``/``.md``, ``horizon_errors.csv``,
+Outputs ``data/dynamics/`` (``model.pt`` + ``config.json``, ``validation.json``/``.md`` — with the closed-loop check
+from the brake onset, ``closed_loop.py`` — ``horizon_errors.csv``,
 roll-out figures, the causal-graph figure), ``metrics/dynamics.json``; one MLflow run with parameters, per-epoch
 losses, validation metrics, figures and the model as an MLflow pyfunc model (weights as artefacts, no pickle).
 """
@@ -21,6 +22,7 @@ from pipeline.config import dynamics_config, load_params
 from pipeline.dataset import dataset_digest, read_manifest
 from pipeline.dynamics import checkpoint
 from pipeline.dynamics.baselines import MLPEnsemble, train_ensemble
+from pipeline.dynamics.closed_loop import rule_by_surface
 from pipeline.dynamics.data import Normaliser, load_split
 from pipeline.dynamics.graph import draw
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
@@ -40,7 +42,8 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     train_eps, val_eps = load_split(decoded, "train"), load_split(decoded, "val")
     norm = Normaliser.fit(train_eps)
     mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout)
-    digest = dataset_digest(read_manifest(decoded))
+    manifest = read_manifest(decoded)
+    digest = dataset_digest(manifest)
 
     def val_score(model) -> float:
         return metrics(rollout(model, val_eps, cfg.h, device), val_eps, cfg.h, norm.obs_std)["normalised_rmse@full"]
@@ -73,6 +76,8 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
                 for e in range(min(cfg.plots, len(val_eps))):
                     plot_rollout(pred, val_eps, e, tmp / "plots" / f"rollout_{val_eps.ids[e]}.png",
                                  f"{val_eps.ids[e]}: model roll-out (orange) vs recorded (blue)")
+        loop = rule_by_surface(ours, val_eps, manifest, cfg.h, device=device)
+        results["causal_gru"] |= {f"closed_loop.{k}": v for k, v in loop.items()}
         checkpoint.save(ours, tmp, {"dataset_digest": digest, "mlflow_run_id": run.info.run_id,
                                     "val_episodes": val_eps.ids,
                                     "history": history})
@@ -87,7 +92,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         mlflow.log_artifacts(str(tmp / "plots"), artifact_path="plots")
         log_pyfunc(tmp, ours)
     summary = {f"{m}.{k}": v for m, r in results.items() for k, v in r.items()
-               if k.endswith("@full") or k.startswith(("final", "stop"))}
+               if k.endswith("@full") or k.startswith(("final", "stop", "closed_loop"))}
     write_json(metrics_path, summary)
     return results
 
@@ -109,7 +114,21 @@ def comparison_table(results: dict[str, dict[str, float]]) -> str:
         tag = "full" if h is None else str(h)
         vals = " | ".join(f"{results[n][f'speed.rmse@{tag}']:.3g}" for n in names)
         horizon_rows.append(f"| speed RMSE, first {tag} steps | {vals} |")
-    return "\n".join(out + horizon_rows) + "\n"
+    return "\n".join(out + horizon_rows) + "\n" + closed_loop_table(results.get("causal_gru", {}))
+
+
+def closed_loop_table(res: dict[str, float]) -> str:
+    """Markdown: the rule braking inside the model from the brake onset vs its recordings (``closed_loop.py``)."""
+    surfaces = sorted({k.split(".")[1] for k in res if k.startswith("closed_loop.")})
+    if not surfaces:
+        return ""
+    out = ["", "Closed loop from the brake onset (`rule` acting on the model's predictions, validation runs "
+           "recorded with `rule`):", "",
+           "| surface | mean ax, model (m/s²) | recorded | stop time, model (s) | recorded |", "|---|---|---|---|---|"]
+    for s in surfaces:
+        vals = [res[f"closed_loop.{s}.{k}"] for k in ("ax_model", "ax_recorded", "stop_s_model", "stop_s_recorded")]
+        out.append(f"| {s} | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
+    return "\n".join(out) + "\n"
 
 
 def _write_curves(path: Path, curves: dict[str, np.ndarray]) -> None:

@@ -121,6 +121,11 @@ def test_dvc_repro_train_dynamics_tiny_logs_a_loadable_model(project):
     results = json.loads((out / "validation.json").read_text())
     assert set(results) == {"causal_gru", "gru_one_step", "mlp_ensemble"}
     assert "| metric | causal_gru | gru_one_step | mlp_ensemble |" in (out / "validation.md").read_text()
+    # the closed-loop check from the brake onset, on the validation runs recorded with `rule` (one per surface)
+    loop = {k for k in results["causal_gru"] if k.startswith("closed_loop.")}
+    assert {k.split(".")[1] for k in loop} == {"high", "split"} and "Closed loop from the brake onset" in (
+        out / "validation.md").read_text()
+    assert "causal_gru.closed_loop.split.stop_s_model" in json.loads((dst / "metrics" / "dynamics.json").read_text())
     assert list((out / "plots").glob("rollout_*.png")) and (out / "horizon_errors.csv").is_file()
 
     from pipeline.dynamics.checkpoint import load

@@ -6,8 +6,9 @@ import pytest
 import torch
 
 from pipeline.contract import OBS_CHANNELS
+from pipeline.dynamics.env import onset_index
 from pipeline.evaluate.gap import gap_markdown, platform_gap
-from pipeline.evaluate.model_gap import distance_to_stop, grid_episodes, model_vs_sim, onset_index
+from pipeline.evaluate.model_gap import distance_to_stop, grid_episodes, model_vs_sim
 from pipeline.evaluate.robustness import robustness_csv, robustness_markdown, robustness_rows
 from pipeline.evaluate.suites import IN_DIST, OUT_OF_DIST, Suite, SuiteRun, run_suite
 from pipeline.evaluate.tables import read_paper

@@ -1,0 +1,75 @@
+"""Closed-loop validation: a controller brakes inside the model from the brake-onset window, acting on the model's
+own predictions, against the recording of the same controller.
+
+The open-loop validation (``validate.py``) replays the recorded valve codes, which carry the surface (a slip rule
+releases because the wheels locked). A policy trained in the model meets it closed loop, from the onset, where
+nothing in the window yet tells the surface. The evaluation's ``model_gap.py`` measures that for the trained
+policy against the simulated car; this check measures it at training time, on the recorded runs alone
+(``bench/RESULTS.md``, "The model cannot tell the surface at brake onset").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import torch
+
+from pipeline.contract import DT_CONTROL, OBS_CHANNELS
+from pipeline.dynamics.data import EpisodeSet
+from pipeline.dynamics.env import I_V, ModelEnv, onset_index
+from pipeline.dynamics.validate import V_EPS, Rollable
+from pipeline.sim.controllers import Controller, RuleController
+
+I_AX = OBS_CHANNELS.index("ax")
+
+
+def recorded(eps: EpisodeSet, start: torch.Tensor) -> dict[str, np.ndarray]:
+    """The recording from ``start`` to standstill: mean longitudinal acceleration ``ax`` (m/s²) and ``stop_s``."""
+    ax, stop = [], []
+    for e in range(len(eps)):
+        v = eps.obs[e, start[e]:eps.length[e], I_V]
+        stopped = np.flatnonzero(v.numpy() < V_EPS)
+        n = int(stopped[0]) if stopped.size else len(v)
+        ax.append(float(eps.obs[e, start[e] + 1:start[e] + 1 + n, I_AX].mean()))
+        stop.append(n * DT_CONTROL)
+    return {"ax": np.array(ax), "stop_s": np.array(stop)}
+
+
+@torch.no_grad()
+def closed_loop(model: Rollable, eps: EpisodeSet, h: int, controller: Controller, h_max: int = 500,
+                device: str = "cpu") -> dict[str, np.ndarray]:
+    """Every episode from its onset window, ``controller`` choosing the valve codes from the model's newest
+    predicted observation, the driver's inputs recorded, until ``v < V_EPS`` km/h or ``h_max`` steps: mean
+    predicted ``ax`` (m/s²) and ``stop_s`` (s; ``h_max`` steps when it never stops) per episode."""
+    start = onset_index(eps.obs, h)
+    env = ModelEnv(model, eps, h, len(eps), h_max, v_eps=V_EPS, device=device)
+    window = env.reset_at(torch.arange(len(eps), device=device), start.to(device))
+    controller.reset(np.arange(len(eps), dtype=np.uint64))
+    alive = torch.ones(len(eps), dtype=torch.bool, device=device)
+    ax_sum = torch.zeros(len(eps), device=device)
+    steps = torch.zeros(len(eps), device=device)
+    while alive.any():
+        u = torch.as_tensor(controller.act(window[:, -1].cpu().numpy()), device=device)
+        window, term, trunc = env.step(u)
+        ax_sum += torch.where(alive, window[:, -1, I_AX], 0.0)
+        steps += alive.float()
+        alive &= ~(term | trunc)
+    return {"ax": (ax_sum / steps).cpu().numpy(), "stop_s": (steps * DT_CONTROL).cpu().numpy()}
+
+
+def rule_by_surface(model: Rollable, eps: EpisodeSet, manifest: pd.DataFrame, h: int, h_max: int = 500,
+                    device: str = "cpu") -> dict[str, float]:
+    """The check for the episodes of ``eps`` recorded with the paper's ``rule``, the rule braking in the model:
+    per surface (manifest column) ``<surface>.ax_model`` / ``.ax_recorded`` (m/s²) and ``.stop_s_model`` /
+    ``.stop_s_recorded`` (s), episode means. Empty when no episode was recorded with ``rule``."""
+    meta = manifest.set_index("episode_id").loc[eps.ids]
+    out: dict[str, float] = {}
+    for surface in sorted(meta.loc[meta["controller"] == "rule", "surface"].unique()):
+        idx = np.flatnonzero((meta["controller"] == "rule").to_numpy() & (meta["surface"] == surface).to_numpy())
+        sub = EpisodeSet([eps.ids[i] for i in idx], eps.obs[idx], eps.u[idx], eps.length[idx])
+        model_side = closed_loop(model, sub, h, RuleController(), h_max, device)
+        rec = recorded(sub, onset_index(sub.obs, h))
+        for k in ("ax", "stop_s"):
+            out[f"{surface}.{k}_model"] = float(model_side[k].mean())
+            out[f"{surface}.{k}_recorded"] = float(rec[k].mean())
+    return out

@@ -1,0 +1,71 @@
+"""The closed-loop check from the brake onset: a controller braking inside the model on its own predictions."""
+
+import numpy as np
+import pytest
+
+from pipeline.contract import OBS_CHANNELS
+from pipeline.dataset import read_manifest
+from pipeline.dynamics.closed_loop import closed_loop, recorded, rule_by_surface
+from pipeline.dynamics.data import EpisodeSet
+from pipeline.dynamics.env import onset_index
+from pipeline.dynamics.model import DynamicsModel, ModelConfig
+from pipeline.sim.controllers import make_controller
+from pipeline.stages.train_dynamics import closed_loop_table
+
+I_V, I_AX, I_FB = (OBS_CHANNELS.index(c) for c in ("v", "ax", "f_brake"))
+
+
+@pytest.fixture
+def model(norm, seeded):
+    return DynamicsModel(ModelConfig(20, 16, (16,), 0.0), norm).eval()
+
+
+def test_recorded_side_starts_at_the_pedal_and_ends_at_standstill(episodes):
+    tr = episodes[0]
+    start = onset_index(tr.obs, 20)
+    for e in range(len(tr)):
+        fb = tr.obs[e, :, I_FB].numpy()
+        assert start[e] == np.flatnonzero(fb > 30.0)[0]
+    rec = recorded(tr, start)
+    v = tr.obs[0, start[0]:tr.length[0], I_V].numpy()
+    n = np.flatnonzero(v < 1.0)[0]
+    assert rec["stop_s"][0] == pytest.approx(n * 0.02)
+    assert rec["ax"][0] == pytest.approx(tr.obs[0, start[0] + 1:start[0] + 1 + n, I_AX].mean().item())
+    assert (rec["ax"] < -2.0).all() and (rec["stop_s"] > 0.5).all()  # 40 km/h stops
+
+
+def test_the_controller_drives_the_model_and_long_stops_are_cut_at_h_max(episodes, model):
+    tr = episodes[0]
+    full = closed_loop(model, tr, 20, make_controller("no_control"), h_max=30)
+    dump = closed_loop(model, tr, 20, _Decrease(), h_max=30)
+    assert full["ax"].shape == (len(tr),) and np.isfinite(full["ax"]).all()
+    assert ((full["stop_s"] > 0) & (full["stop_s"] <= 30 * 0.02 + 1e-9)).all()
+    assert not np.allclose(full["ax"], dump["ax"])  # the codes reach the model: it is closed loop
+    again = closed_loop(model, tr, 20, make_controller("no_control"), h_max=30)
+    assert np.array_equal(full["ax"], again["ax"])
+
+
+class _Decrease:
+    """Code 2 on every wheel (a real controller of the interface, written out here)."""
+
+    def reset(self, seeds):
+        self.n = len(seeds)
+
+    def act(self, obs):
+        return np.full((obs.shape[0], 4), 2, dtype=np.int64)
+
+
+def test_rule_by_surface_checks_the_rule_runs_per_surface(dataset, episodes, model):
+    man = read_manifest(dataset)
+    tr, val = episodes  # train: low random, high random, high rule; validation: split rule
+    high = rule_by_surface(model, tr, man, 20, h_max=30)
+    split = rule_by_surface(model, val, man, 20, h_max=30)
+    assert set(high) == {f"high.{k}_{s}" for k in ("ax", "stop_s") for s in ("model", "recorded")}
+    assert {k.split(".")[0] for k in split} == {"split"}
+    assert high["high.ax_recorded"] < split["split.ax_recorded"] < 0  # asphalt brakes harder than split friction
+    assert high["high.stop_s_model"] <= 30 * 0.02 + 1e-9
+    randoms = EpisodeSet(tr.ids[:2], tr.obs[:2], tr.u[:2], tr.length[:2])
+    assert rule_by_surface(model, randoms, man, 20) == {}
+    table = closed_loop_table({f"closed_loop.{k}": v for k, v in (high | split).items()})
+    assert "| high |" in table and "| split |" in table
+    assert closed_loop_table({}) == ""
