@@ -45,16 +45,11 @@ def closed_loop(model: Rollable, eps: EpisodeSet, h: int, controller: Controller
     env = ModelEnv(model, eps, h, len(eps), h_max, v_eps=V_EPS, device=device)
     window = env.reset_at(torch.arange(len(eps), device=device), start.to(device))
     controller.reset(np.arange(len(eps), dtype=np.uint64))
-    alive = torch.ones(len(eps), dtype=torch.bool, device=device)
-    ax_sum = torch.zeros(len(eps), device=device)
-    steps = torch.zeros(len(eps), device=device)
-    while alive.any():
-        u = torch.as_tensor(controller.act(window[:, -1].cpu().numpy()), device=device)
-        window, term, trunc = env.step(u)
-        ax_sum += torch.where(alive, window[:, -1, I_AX], 0.0)
-        steps += alive.float()
-        alive &= ~(term | trunc)
-    return {"ax": (ax_sum / steps).cpu().numpy(), "stop_s": (steps * DT_CONTROL).cpu().numpy()}
+    obs, running = env.run(window, lambda w: torch.as_tensor(controller.act(w[:, -1].cpu().numpy()), device=device),
+                           h_max)
+    steps = running.sum(1)
+    ax = torch.where(running, obs[..., I_AX], 0.0).sum(1) / steps
+    return {"ax": ax.cpu().numpy(), "stop_s": (steps * DT_CONTROL).cpu().numpy()}
 
 
 def rule_by_surface(model: Rollable, eps: EpisodeSet, manifest: pd.DataFrame, h: int, h_max: int = 500,

@@ -9,6 +9,8 @@ policy (``window``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from pipeline.contract import OBS_CHANNELS
@@ -87,3 +89,20 @@ class ModelEnv:
         terminated = nxt[:, I_V] < self.v_eps
         truncated = ~terminated & (self.steps >= self.h_max)
         return self.window, terminated, truncated
+
+    @torch.no_grad()
+    def run(self, window: torch.Tensor, act: Callable[[torch.Tensor], torch.Tensor], max_steps: int
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Closed loop from ``window`` (the batch as reset): ``act(window) -> codes (B, 4)`` each step until every
+        row has stopped or truncated, or ``max_steps``. Returns the predicted observations ``(B, T, 18)`` and
+        whether each row was still running when it took that step ``(B, T)`` (no row restarts)."""
+        obs, running = [], []
+        alive = torch.ones(self.b, dtype=torch.bool, device=self.device)
+        for _ in range(max_steps):
+            window, term, trunc = self.step(act(window))
+            obs.append(window[:, -1])
+            running.append(alive.clone())
+            alive &= ~(term | trunc)
+            if not alive.any():
+                break
+        return torch.stack(obs, 1), torch.stack(running, 1)

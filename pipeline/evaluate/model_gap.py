@@ -54,15 +54,8 @@ def model_vs_sim(model: Rollable, trace: Trace, act: Callable[[torch.Tensor], to
     t0 = torch.minimum(onset_index(data.obs, h) + after_onset_steps, data.length - 2).clamp(min=h - 1)
     env = ModelEnv(model, data, h, len(data), h_max=h_max, v_eps=V_EPS_KMH)
     window = env.reset_at(torch.arange(len(data)), t0)
-    speeds = [window[:, -1, [I_V, *I_W]].clone()]
-    alive = torch.ones(len(data), dtype=torch.bool)
-    for _ in range(h_max):
-        window, term, trunc = env.step(act(window))
-        speeds.append(window[:, -1, [I_V, *I_W]].clone())
-        alive &= ~(term | trunc)
-        if not alive.any():
-            break
-    model_sp = torch.stack(speeds, 1).numpy()  # (B, T, 5): v then the wheel speeds
+    obs, _ = env.run(window, act, h_max)
+    model_sp = torch.cat([window[:, -1:], obs], 1)[..., [I_V, *I_W]].numpy()  # (B, T, 5): v then the wheel speeds
     out = []
     for i in range(len(data)):
         start, end = int(t0[i]), int(data.length[i])

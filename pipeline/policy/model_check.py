@@ -22,21 +22,10 @@ def model_returns(env: ModelEnv, act: Callable[[torch.Tensor], torch.Tensor], st
     """Mean per-episode reward terms (``model.speed`` ... ``model.total``) and length of one batch of episodes
     from start windows drawn with ``seed``; ``act(window (B, h, 18)) -> codes (B, 4)``."""
     env.gen.manual_seed(seed)
-    window = env.reset()
-    alive = torch.ones(env.b, dtype=torch.bool, device=env.device)
-    sums = {k: torch.zeros(env.b, device=env.device) for k in TERMS}
-    length = torch.zeros(env.b, device=env.device)
-    for _ in range(env.h_max):
-        window, term, trunc = env.step(act(window))
-        r = reward_terms(window[:, -1], steering_ratio, wheelbase_m)
-        for k in TERMS:
-            sums[k] += torch.where(alive, r[k], 0.0)
-        length += alive.float()
-        alive &= ~(term | trunc)
-        if not alive.any():
-            break
-    out = {f"model.{k}": float(v.mean()) for k, v in sums.items()}
-    out["model.length"] = float(length.mean())
+    obs, running = env.run(env.reset(), act, env.h_max)
+    r = reward_terms(obs.flatten(0, 1), steering_ratio, wheelbase_m)
+    out = {f"model.{k}": float(torch.where(running, r[k].view(running.shape), 0.0).sum(1).mean()) for k in TERMS}
+    out["model.length"] = float(running.sum(1).float().mean())
     return out
 
 
