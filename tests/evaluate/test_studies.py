@@ -92,8 +92,11 @@ def test_platform_gap_is_track_minus_rig_with_the_papers_figures():
     g = platform_gap(rig, track)[sc]
     assert (g["distance_rig_m"], g["distance_track_m"], g["distance_gap_m"]) == (31, 41, 10)
     assert g["deviation_gap_deg"] == pytest.approx(1.3) and g["lockup_track"] == 1.0 and g["speed_kmh"] == 100
-    text = gap_markdown({sc: g}, read_paper(SHARED / "reference" / "paper-tables.csv"))
-    assert "| 31.0 | 41.0 | +10.0 |" in text and "34.9 / 47.7 | +12.8" in text  # paper: HIL vs real car
+    paper = SHARED / "reference" / "paper-tables.csv"  # ../shared: absent in a bare clone
+    text = gap_markdown({sc: g}, read_paper(paper) if paper.is_file() else {})
+    assert "| 31.0 | 41.0 | +10.0 |" in text
+    if paper.is_file():
+        assert "34.9 / 47.7 | +12.8" in text  # paper: HIL vs real car
     other = _run({sc: {"policy": [m(1, 1)]}}, Suite("u", ("low_adhesion_straight",)))
     with pytest.raises(ValueError, match="same scenarios"):
         platform_gap(rig, other)
