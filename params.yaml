@@ -41,6 +41,8 @@ dynamics:
   hidden: 128                  # GRU width per module (paper: 128)
   fc: [128, 128]               # head layers (paper: FC(128, 128))
   dropout: 0.1
+  latent: 0                    # per-episode latent (surface unknown at onset); 0 = the paper's model (bench/RESULTS.md)
+  kl_weight: 30.0              # latent only: weight of its KL term (1 = the ELBO)
   epochs: 30                   # paper profile: 1000
   batch: 128
   lr: 0.001                    # paper: 1e-4 over 1000 epochs; 1e-3 converges in the CPU budget

@@ -135,6 +135,7 @@ class DynamicsConfig:
     hidden: int = 128
     fc: tuple[int, ...] = (128, 128)
     dropout: float = 0.1
+    latent: int = 0  #: per-episode latent size (0: none; ``pipeline/dynamics/model.py``)
     train: Any = None  # TrainParams
     baselines: bool = True
     ensemble_members: int = 7
@@ -160,8 +161,8 @@ def dynamics_config(params: dict) -> DynamicsConfig:
     train_keys = {f.name for f in dataclasses.fields(TrainParams)}
     tp = _build(TrainParams, {k: sec.pop(k) for k in list(sec) if k in train_keys}, "params dynamics")
     cfg = _build(DynamicsConfig, {**sec, "train": tp}, "params dynamics")
-    if cfg.h < 2 or tp.m < 1 or tp.epochs < 1:
-        raise ValueError("params dynamics: need h >= 2, m >= 1, epochs >= 1")
+    if cfg.h < 2 or tp.m < 1 or tp.epochs < 1 or cfg.latent < 0 or tp.kl_weight < 0:
+        raise ValueError("params dynamics: need h >= 2, m >= 1, epochs >= 1, latent >= 0, kl_weight >= 0")
     return cfg
 
 

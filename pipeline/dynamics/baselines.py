@@ -61,7 +61,7 @@ class MLPEnsemble(nn.Module):
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(raw) + 1)
         return mean, log_std
 
-    def warm_up(self, window: torch.Tensor) -> torch.Tensor:
+    def warm_up(self, window: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         return window.clone()
 
     def advance(self, state: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:

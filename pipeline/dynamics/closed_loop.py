@@ -37,14 +37,18 @@ def recorded(eps: EpisodeSet, start: torch.Tensor) -> dict[str, np.ndarray]:
 
 @torch.no_grad()
 def closed_loop(model: Rollable, eps: EpisodeSet, h: int, controller: Controller, h_max: int = 500,
-                device: str = "cpu") -> dict[str, np.ndarray]:
-    """Every episode from its onset window, ``controller`` choosing the valve codes from the model's newest
-    predicted observation, the driver's inputs recorded, until ``v < V_EPS`` km/h or ``h_max`` steps: mean
-    predicted ``ax`` (m/s²) and ``stop_s`` (s; ``h_max`` steps when it never stops) per episode."""
-    start = onset_index(eps.obs, h)
-    env = ModelEnv(model, eps, h, len(eps), h_max, v_eps=V_EPS, device=device)
-    window = env.reset_at(torch.arange(len(eps), device=device), start.to(device))
-    controller.reset(np.arange(len(eps), dtype=np.uint64))
+                device: str = "cpu", draws: int = 8) -> dict[str, np.ndarray]:
+    """Every episode from its onset window, ``draws`` times (a model with a per-episode latent draws it anew
+    each time; a model without one repeats itself), ``controller`` choosing the valve codes from the model's
+    newest predicted observation, the driver's inputs recorded, until ``v < V_EPS`` km/h or ``h_max`` steps: mean
+    predicted ``ax`` (m/s²) and ``stop_s`` (s; ``h_max`` steps when it never stops) per episode and draw
+    ``(draws * E,)``, draw-major."""
+    n = len(eps) * draws
+    rep = EpisodeSet(eps.ids * draws, eps.obs.repeat(draws, 1, 1), eps.u.repeat(draws, 1, 1),
+                     eps.length.repeat(draws))
+    env = ModelEnv(model, rep, h, n, h_max, v_eps=V_EPS, device=device)
+    window = env.reset_at(torch.arange(n, device=device), onset_index(rep.obs, h).to(device))
+    controller.reset(np.arange(n, dtype=np.uint64))
     obs, running = env.run(window, lambda w: torch.as_tensor(controller.act(w[:, -1].cpu().numpy()), device=device),
                            h_max)
     steps = running.sum(1)

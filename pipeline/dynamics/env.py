@@ -63,7 +63,7 @@ class ModelEnv:
         full = idx is None
         steps = torch.arange(-(self.h - 1), 1, device=self.device)
         window = self.obs_data[ep[:, None], t0[:, None] + steps[None]]
-        state = self.model.warm_up(window)
+        state = self.model.warm_up(window, generator=self.gen)
         if full:
             self.ep, self.t, self.steps, self.window, self.state = ep, t0, torch.zeros_like(t0), window, state
         else:

@@ -6,6 +6,15 @@ out the same way) — and a head FC(128, 128) with dropout that takes the GRU st
 inputs from the data, earlier modules' predictions) and, for the pressure module, the valve codes (one-hot). The
 head outputs the mean and a bounded log-std of the normalised one-step delta of the variables it predicts.
 Predicted speeds and pressures are floored at zero (they are never negative on a real car).
+
+With ``latent > 0`` every head also reads a per-episode latent ``z`` (``latent`` numbers), drawn once when an
+episode starts and kept to its end: what the window cannot tell yet — at brake onset, the surface (the driver
+has not braked, so nothing in the window shows the friction; ``bench/RESULTS.md``, "The model cannot tell the
+surface at brake onset"). Trained as a conditional VAE: a GRU over the whole training segment (window and the
+``m`` steps to predict, with the recorded valve codes) gives the posterior ``q(z | segment)``, the loss adds its
+KL divergence to a learned prior ``p(z | window)`` (a GRU over the window alone); roll-outs draw ``z`` from that
+prior (``warm_up(generator=...)``) or take its mean. Where the window already shows the surface the prior
+narrows onto it; at brake onset it spreads over every surface the data hold.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ class ModelConfig:
     fc: tuple[int, ...] = (128, 128)
     dropout: float = 0.1
     graph: tuple[Node, ...] = field(default_factory=lambda: GRAPH)
+    latent: int = 0  #: per-episode latent size (0: none, the paper's model)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -42,7 +52,7 @@ class ModelConfig:
     def from_json(cls, d: dict) -> ModelConfig:
         graph = tuple(Node(n["name"], tuple(n["predicts"]), tuple(n["history"]), tuple(n["next_inputs"]),
                            n["action"]) for n in d["graph"])
-        return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph)
+        return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0))
 
 
 class ModuleNet(nn.Module):
@@ -51,7 +61,7 @@ class ModuleNet(nn.Module):
     def __init__(self, node: Node, cfg: ModelConfig) -> None:
         super().__init__()
         self.node = node
-        n_in = len(node.next_inputs) + (N_VALVE_CODES * len(WHEELS) if node.action else 0)
+        n_in = len(node.next_inputs) + (N_VALVE_CODES * len(WHEELS) if node.action else 0) + cfg.latent
         self.gru = nn.GRU(len(node.history), cfg.hidden, batch_first=True)
         layers: list[nn.Module] = []
         width = cfg.hidden + n_in
@@ -69,6 +79,20 @@ class ModuleNet(nn.Module):
         return self.mean(z), log_std
 
 
+class SequenceGaussian(nn.Module):
+    """A diagonal Gaussian over ``z`` from a sequence ``(B, T, n_in)``: a GRU, then the mean and log-std
+    ``(B, latent)`` each. The prior reads the window, the posterior the whole training segment."""
+
+    def __init__(self, n_in: int, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.gru = nn.GRU(n_in, cfg.hidden, batch_first=True)
+        self.out = nn.Linear(cfg.hidden, 2 * cfg.latent)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, log_std = self.out(self.gru(x)[1][0]).chunk(2, dim=-1)
+        return mu, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+
 class DynamicsModel(nn.Module):
     """The whole causal-graph model; all tensors in contract units outside, normalised inside."""
 
@@ -77,6 +101,9 @@ class DynamicsModel(nn.Module):
         self.cfg = cfg
         self.order = topological_order(cfg.graph)
         self.nets = nn.ModuleDict({n.name: ModuleNet(n, cfg) for n in self.order})
+        if cfg.latent:
+            self.prior = SequenceGaussian(len(OBS_CHANNELS), cfg)
+            self.posterior = SequenceGaussian(len(OBS_CHANNELS) + N_VALVE_CODES * len(WHEELS) + 1, cfg)
         zeros, ones = torch.zeros(len(OBS_CHANNELS)), torch.ones(len(OBS_CHANNELS))
         nd = len(DYNAMIC_CHANNELS)
         norm = norm or {"obs_mean": zeros, "obs_std": ones, "delta_mean": torch.zeros(nd), "delta_std": torch.ones(nd)}
@@ -97,10 +124,28 @@ class DynamicsModel(nn.Module):
         return (obs - self.obs_mean) / self.obs_std
 
     # --- recurrent state ----------------------------------------------------------------------------------
-    def warm_up(self, window: torch.Tensor) -> dict[str, torch.Tensor]:
-        """GRU states after reading a window of real observations ``(B, h, 18)`` (contract units)."""
+    def warm_up(self, window: torch.Tensor, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """GRU states after reading a window of real observations ``(B, h, 18)`` (contract units), and with a
+        latent the episode's ``z`` (key ``"z"``): a draw from the prior ``p(z | window)`` with ``generator``, else
+        the prior's mean."""
         x = self.norm_obs(window)
-        return {n.name: self.nets[n.name].gru(x[..., self.nets[n.name].hist_idx])[1][0] for n in self.order}
+        state = {n.name: self.nets[n.name].gru(x[..., self.nets[n.name].hist_idx])[1][0] for n in self.order}
+        if self.cfg.latent:
+            mu, log_std = self.prior(x)
+            noise = torch.randn(mu.shape, generator=generator, device=mu.device) if generator is not None else 0.0
+            state["z"] = mu + noise * log_std.exp()
+        return state
+
+    def prior_of(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and log-std of ``p(z | window)`` for windows ``(B, h, 18)`` (contract units)."""
+        return self.prior(self.norm_obs(window))
+
+    def encode(self, obs: torch.Tensor, u: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The posterior of ``z`` given a segment ``obs (B, T, 18)``, ``u (B, T, 4)`` and ``valid (B, T)``
+        (steps past the episode's end are zeroed)."""
+        onehot = nn.functional.one_hot(u.long(), N_VALVE_CODES).flatten(2).float()
+        x = torch.cat([self.norm_obs(obs), onehot, torch.ones_like(valid[..., None], dtype=obs.dtype)], -1)
+        return self.posterior(x * valid[..., None].to(obs.dtype))
 
     def advance(self, state: dict[str, torch.Tensor], obs: torch.Tensor) -> dict[str, torch.Tensor]:
         """GRU states after one more observation ``(B, 18)`` (one GRU cell step with the GRU's own weights)."""
@@ -110,6 +155,8 @@ class DynamicsModel(nn.Module):
             g = net.gru
             out[name] = torch.gru_cell(x[:, net.hist_idx], state[name], g.weight_ih_l0, g.weight_hh_l0, g.bias_ih_l0,
                                        g.bias_hh_l0)
+        if "z" in state:
+            out["z"] = state["z"]
         return out
 
     # --- one step -----------------------------------------------------------------------------------------
@@ -131,6 +178,8 @@ class DynamicsModel(nn.Module):
             cond = (nxt[:, ni] - self.obs_mean[ni]) / self.obs_std[ni]
             if node.action:
                 cond = torch.cat([cond, nn.functional.one_hot(u.long(), N_VALVE_CODES).flatten(1).float()], dim=-1)
+            if self.cfg.latent:
+                cond = torch.cat([cond, state["z"]], dim=-1)
             mu, ls = self.nets[name].head(state[name], cond)
             means.append(mu)
             log_stds.append(ls)
@@ -153,3 +202,8 @@ class DynamicsModel(nn.Module):
 def gaussian_nll(mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Per-element negative log-likelihood of a diagonal Gaussian (constant dropped)."""
     return 0.5 * ((target - mean) / log_std.exp()) ** 2 + log_std
+
+
+def kl_normal(mu_q: torch.Tensor, ls_q: torch.Tensor, mu_p: torch.Tensor, ls_p: torch.Tensor) -> torch.Tensor:
+    """KL(q || p) of diagonal Gaussians given by means and log-stds, per row (nats), summed over dimensions."""
+    return (ls_p - ls_q + 0.5 * ((2 * ls_q).exp() + (mu_q - mu_p) ** 2) / (2 * ls_p).exp() - 0.5).sum(-1)

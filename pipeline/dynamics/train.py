@@ -3,7 +3,10 @@
 For each batch of windows the model reads ``h`` real observations, then rolls ``m`` steps feeding itself its own
 mean predictions (recorded valve codes and driver inputs from the data), and the loss is the Gaussian negative
 log-likelihood of the recorded dynamic variables at every step (averaged; steps past an episode's end are
-masked). The horizon grows linearly from 1 to ``m`` over the first ``curriculum`` share of the epochs. Adam,
+masked). A model with a per-episode latent (``ModelConfig.latent``) draws ``z`` from its posterior over the
+whole segment and adds ``kl_weight`` times the KL divergence to its prior given the window, per predicted
+number (the ELBO's scale at ``kl_weight = 1``; larger values let ``z`` carry only what pays most, the surface).
+The horizon grows linearly from 1 to ``m`` over the first ``curriculum`` share of the epochs. Adam,
 gradient-norm clipping, and the best model by validation roll-out error is kept (early stopping).
 """
 
@@ -16,8 +19,9 @@ from dataclasses import dataclass
 
 import torch
 
+from pipeline.contract import DYNAMIC_CHANNELS
 from pipeline.dynamics.data import EpisodeSet, sample_windows
-from pipeline.dynamics.model import DynamicsModel, gaussian_nll
+from pipeline.dynamics.model import DynamicsModel, gaussian_nll, kl_normal
 
 
 @dataclass(frozen=True)
@@ -33,6 +37,7 @@ class TrainParams:
     eval_every: int = 2  #: epochs between validation roll-outs
     patience: int = 6  #: evaluations without improvement before stopping
     seed: int = 0
+    kl_weight: float = 1.0  #: weight of the latent's KL term (models with ``latent > 0`` only)
 
 
 def horizon(epoch: int, p: TrainParams) -> int:
@@ -41,11 +46,18 @@ def horizon(epoch: int, p: TrainParams) -> int:
     return min(p.m, 1 + (p.m - 1) * epoch // ramp) if p.m > 1 else 1
 
 
-def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Mean NLL over the ``m`` roll-out steps of windows from :func:`sample_windows`."""
+def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid: torch.Tensor,
+                 kl_weight: float = 1.0) -> torch.Tensor:
+    """Mean NLL over the ``m`` roll-out steps of windows from :func:`sample_windows` (plus the latent's KL)."""
     h = model.cfg.h
     m = valid.shape[1]
     state = model.warm_up(obs[:, :h])
+    kl = obs.new_zeros(())
+    if model.cfg.latent:
+        seen = torch.cat([valid.new_ones(valid.shape[0], h), valid], dim=1)
+        mu, log_std = model.encode(obs, u, seen)
+        state["z"] = mu + torch.randn_like(mu) * log_std.exp()
+        kl = kl_normal(mu, log_std, *model.prior_of(obs[:, :h])).sum()
     cur = obs[:, h - 1]
     total, count = obs.new_zeros(()), obs.new_zeros(())
     for k in range(m):
@@ -58,7 +70,7 @@ def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid
         if k + 1 < m:
             state = model.advance(state, nxt)
             cur = nxt
-    return total / count.clamp_min(1.0)
+    return (total + kl_weight * kl / len(DYNAMIC_CHANNELS)) / count.clamp_min(1.0)
 
 
 def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
@@ -82,7 +94,7 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
         losses = []
         for _ in range(per_epoch):
             obs, u, valid = (t.to(device) for t in sample_windows(train_eps, p.batch, model.cfg.h, m, gen))
-            loss = rollout_loss(model, obs, u, valid)
+            loss = rollout_loss(model, obs, u, valid, p.kl_weight)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), p.grad_clip)

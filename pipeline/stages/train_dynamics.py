@@ -41,7 +41,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     device = cfg.resolved_device()
     train_eps, val_eps = load_split(decoded, "train"), load_split(decoded, "val")
     norm = Normaliser.fit(train_eps)
-    mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout)
+    mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)
     manifest = read_manifest(decoded)
     digest = dataset_digest(manifest)
 

@@ -38,11 +38,19 @@ def test_the_controller_drives_the_model_and_long_stops_are_cut_at_h_max(episode
     tr = episodes[0]
     full = closed_loop(model, tr, 20, make_controller("no_control"), h_max=30)
     dump = closed_loop(model, tr, 20, _Decrease(), h_max=30)
-    assert full["ax"].shape == (len(tr),) and np.isfinite(full["ax"]).all()
+    assert full["ax"].shape == (8 * len(tr),) and np.isfinite(full["ax"]).all()
+    assert np.array_equal(full["ax"].reshape(8, -1), np.tile(full["ax"][:len(tr)], (8, 1)))  # no latent: repeats
     assert ((full["stop_s"] > 0) & (full["stop_s"] <= 30 * 0.02 + 1e-9)).all()
     assert not np.allclose(full["ax"], dump["ax"])  # the codes reach the model: it is closed loop
     again = closed_loop(model, tr, 20, make_controller("no_control"), h_max=30)
     assert np.array_equal(full["ax"], again["ax"])
+
+
+def test_a_latent_model_draws_each_episode_anew(episodes, norm, seeded):
+    tr = episodes[0]
+    latent = DynamicsModel(ModelConfig(20, 16, (16,), 0.0, latent=2), norm).eval()
+    out = closed_loop(latent, tr, 20, make_controller("no_control"), h_max=30, draws=4)["ax"].reshape(4, -1)
+    assert out.shape == (4, len(tr)) and (out.std(0) > 0).all()
 
 
 class _Decrease:

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import pytest
@@ -116,15 +117,16 @@ def test_training_keeps_the_best_validated_model_and_improves_rollouts(episodes,
     assert [r["horizon"] for r in hist][-1] == 4
 
 
-def test_save_load_round_trip_and_mismatch(episodes, norm, tmp_path, seeded):
-    model = DynamicsModel(SMALL, norm).eval()
+@pytest.mark.parametrize("latent", [0, 3])
+def test_save_load_round_trip_and_mismatch(episodes, norm, tmp_path, seeded, latent):
+    model = DynamicsModel(dataclasses.replace(SMALL, latent=latent), norm).eval()
     checkpoint.save(model, tmp_path / "m")
     back = checkpoint.load(tmp_path / "m")
     obs, u, _ = _batch(episodes)
     with torch.no_grad():
         a = model.predict(model.warm_up(obs[:, :8]), obs[:, 7], u[:, 7], obs[:, 8])[0]
         b = back.predict(back.warm_up(obs[:, :8]), obs[:, 7], u[:, 7], obs[:, 8])[0]
-    assert torch.equal(a, b)
+    assert torch.equal(a, b) and back.cfg.latent == latent
     import json
 
     cfg = json.loads((tmp_path / "m" / "config.json").read_text())
@@ -183,3 +185,109 @@ def test_model_env_can_start_only_while_braking(episodes, norm, seeded):
     assert (window[:, -1, I["f_brake"]] > 30.0).all()
     anywhere = ModelEnv(model, episodes[0], 8, batch=64, seed=2).reset()
     assert (anywhere[:, -1, I["f_brake"]] <= 30.0).any()  # the default also starts in the cruising pre-roll
+
+
+def _two_worlds(n: int = 8, h: int = 8, m: int = 8):
+    """Episodes whose windows are identical and whose futures are not: the car brakes at 0.5 km/h per step in
+    half of them and at 2 km/h per step in the other half (as the same pre-braking window may precede a stop on
+    asphalt or on ice). Returns the episode set, its normalisation and the two worlds' speeds after ``m``."""
+    from pipeline.contract import WHEEL_SPEED_CHANNELS
+    from pipeline.dynamics.data import EpisodeSet, Normaliser
+
+    t = torch.arange(h + m, dtype=torch.float32)
+    obs = torch.zeros(2 * n, h + m, len(OBS_CHANNELS))
+    for e in range(2 * n):
+        rate = 0.5 if e < n else 2.0
+        v = 40.0 - rate * (t - (h - 1)).clamp_min(0)
+        for c in ("v", *WHEEL_SPEED_CHANNELS):
+            obs[e, :, I[c]] = v
+    eps = EpisodeSet([f"e{e}" for e in range(2 * n)], obs, torch.full((2 * n, h + m, 4), 3),
+                     torch.full((2 * n,), h + m))
+    return eps, Normaliser.fit(eps).state(), (40.0 - 0.5 * m, 40.0 - 2.0 * m)
+
+
+def _fit(model: DynamicsModel, eps, steps: int = 400) -> DynamicsModel:
+    valid = torch.ones(len(eps), eps.obs.shape[1] - model.cfg.h, dtype=torch.bool)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    for _ in range(steps):
+        loss = rollout_loss(model, eps.obs, eps.u, valid)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return model.eval()
+
+
+def _final_speed(model: DynamicsModel, eps, draws: int, generator=None, z=None) -> torch.Tensor:
+    h = model.cfg.h
+    window = eps.obs[:1, :h].expand(draws, -1, -1)
+    with torch.no_grad():
+        state = model.warm_up(window, generator=generator)
+        if z is not None:
+            state["z"] = z
+        cur = window[:, -1]
+        for k in range(eps.obs.shape[1] - h):
+            cur, _, _ = model.predict(state, cur, torch.full((draws, 4), 3), eps.obs[:1, h + k].expand(draws, -1))
+            state = model.advance(state, cur)
+    return cur[:, I["v"]]
+
+
+def test_a_per_episode_latent_keeps_both_futures_of_one_window(seeded):
+    eps, norm, (slow, fast) = _two_worlds()
+    cfg = ModelConfig(h=8, hidden=16, fc=(32, 32), dropout=0.0, latent=2)
+    latent = _fit(DynamicsModel(cfg, norm), eps)
+    plain = _fit(DynamicsModel(ModelConfig(h=8, hidden=16, fc=(32, 32), dropout=0.0), norm), eps)
+    # without a latent the model can only answer something between the two stops (36 and 24 km/h left)
+    v_plain = float(_final_speed(plain, eps, 1)[0])
+    assert fast + 3 < v_plain < slow - 3
+    # prior draws of z: each a whole episode, together spanning both worlds
+    v = _final_speed(latent, eps, 64, generator=torch.Generator().manual_seed(0))
+    low, high = torch.quantile(v, torch.tensor([0.1, 0.9]))
+    assert low < fast + 4 and high > slow - 3
+    # the posterior tells the worlds apart from the recorded segments, and rolls out the right one
+    with torch.no_grad():
+        mu, _ = latent.encode(eps.obs, eps.u, torch.ones(eps.obs.shape[:2], dtype=torch.bool))
+    n = len(eps) // 2
+    assert float((mu[:n].mean(0) - mu[n:].mean(0)).norm()) > 1.0
+    v_post = _final_speed(latent, eps, len(eps), z=mu)
+    assert ((v_post[:n] - slow).abs() < 3).all() and ((v_post[n:] - fast).abs() < 3).all()
+
+
+def test_the_latent_is_drawn_once_per_episode_and_redrawn_only_on_restart(episodes, norm, seeded):
+    model = DynamicsModel(ModelConfig(h=8, hidden=16, fc=(16, 16), dropout=0.0, latent=3), norm).eval()
+    env = ModelEnv(model, episodes[0], 8, batch=6, seed=4)
+    env.reset()
+    z = env.state["z"].clone()
+    assert z.shape == (6, 3) and z.std() > 0.3  # prior draws, not the mean
+    for _ in range(3):
+        env.step(torch.full((6, 4), 3))
+    assert torch.equal(env.state["z"], z)
+    env.reset(torch.tensor([1]))
+    assert not torch.equal(env.state["z"][1], z[1]) and torch.equal(env.state["z"][[0, 2, 3, 4, 5]], z[[0, 2, 3, 4, 5]])
+    again = ModelEnv(model, episodes[0], 8, batch=6, seed=4)
+    again.reset()
+    assert torch.equal(again.state["z"], z)  # the env's seed fixes the draws
+    mean, _ = model.prior_of(episodes[0].obs[:2, :8])
+    assert torch.equal(model.warm_up(episodes[0].obs[:2, :8])["z"], mean)  # no generator: the prior's mean
+
+
+def test_kl_of_diagonal_gaussians_matches_torch():
+    from pipeline.dynamics.model import kl_normal
+
+    mu_q, ls_q = torch.tensor([[0.3, -1.2], [0.5, 0.1]]), torch.tensor([[-0.5, 0.4], [0.2, -1.0]])
+    mu_p, ls_p = torch.tensor([[0.0, 0.7], [0.5, 0.1]]), torch.tensor([[0.3, -0.2], [0.2, -1.0]])
+    n = torch.distributions.Normal
+    ref = torch.distributions.kl_divergence(n(mu_q, ls_q.exp()), n(mu_p, ls_p.exp())).sum(-1)
+    assert torch.allclose(kl_normal(mu_q, ls_q, mu_p, ls_p), ref) and float(ref[1]) == 0.0
+
+
+def test_dynamics_params_build_the_latent_and_refuse_bad_values():
+    from pipeline.config import dynamics_config, load_params
+    from tests.conftest import ROOT
+
+    base = load_params(ROOT / "params.yaml")
+    cfg = dynamics_config({"dynamics": {**base["dynamics"], "latent": 4, "kl_weight": 10.0}})
+    assert cfg.latent == 4 and cfg.train.kl_weight == 10.0
+    assert dynamics_config(base).latent == 0  # the default is the paper's model
+    for bad in ({"latent": -1}, {"kl_weight": -0.5}):
+        with pytest.raises(ValueError, match="latent >= 0, kl_weight >= 0"):
+            dynamics_config({"dynamics": {**base["dynamics"], **bad}})
