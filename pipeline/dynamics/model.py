@@ -13,8 +13,9 @@ has not braked, so nothing in the window shows the friction; ``bench/RESULTS.md`
 surface at brake onset"). Trained as a conditional VAE: a GRU over the whole training segment (window and the
 ``m`` steps to predict, with the recorded valve codes) gives the posterior ``q(z | segment)``, the loss adds its
 KL divergence to a learned prior ``p(z | window)`` (a GRU over the window alone); roll-outs draw ``z`` from that
-prior (``warm_up(generator=...)``) or take its mean. Where the window already shows the surface the prior
-narrows onto it; at brake onset it spreads over every surface the data hold.
+prior (``warm_up(generator=...)``) or take its mean. Where the window already shows the surface the prior is
+meant to narrow onto it; at brake onset its draws spread over the surfaces (measured, and why it is off by
+default: ``bench/RESULTS.md``, "A per-episode latent").
 """
 
 from __future__ import annotations
