@@ -127,7 +127,7 @@ class Replay:
     def __init__(self, obs: torch.Tensor, h: int) -> None:
         self.obs, self.h = obs, h
 
-    def warm_up(self, window):
+    def warm_up(self, window, generator=None):
         rows = []
         for w in window:
             for e in range(len(self.obs)):
