@@ -60,7 +60,10 @@ def rule_by_surface(model: Rollable, eps: EpisodeSet, manifest: pd.DataFrame, h:
                     device: str = "cpu") -> dict[str, float]:
     """The check for the episodes of ``eps`` recorded with the paper's ``rule``, the rule braking in the model:
     per surface (manifest column) ``<surface>.ax_model`` / ``.ax_recorded`` (m/s²) and ``.stop_s_model`` /
-    ``.stop_s_recorded`` (s), episode means. Empty when no episode was recorded with ``rule``."""
+    ``.stop_s_recorded`` (s), episode means, and ``.ax_model_p10`` / ``.ax_model_p90`` (m/s²), the 10th and 90th
+    percentiles of the model's mean ax over every episode's draws: a latent model's spread of worlds from one
+    onset (a model without a latent spreads over the episodes only). Empty when no episode was recorded with
+    ``rule``."""
     meta = manifest.set_index("episode_id").loc[eps.ids]
     out: dict[str, float] = {}
     for surface in sorted(meta.loc[meta["controller"] == "rule", "surface"].unique()):
@@ -71,4 +74,6 @@ def rule_by_surface(model: Rollable, eps: EpisodeSet, manifest: pd.DataFrame, h:
         for k in ("ax", "stop_s"):
             out[f"{surface}.{k}_model"] = float(model_side[k].mean())
             out[f"{surface}.{k}_recorded"] = float(rec[k].mean())
+        p10, p90 = np.quantile(model_side["ax"], [0.1, 0.9])
+        out[f"{surface}.ax_model_p10"], out[f"{surface}.ax_model_p90"] = float(p10), float(p90)
     return out

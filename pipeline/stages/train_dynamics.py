@@ -124,10 +124,13 @@ def closed_loop_table(res: dict[str, float]) -> str:
         return ""
     out = ["", "Closed loop from the brake onset (`rule` acting on the model's predictions, validation runs "
            "recorded with `rule`):", "",
-           "| surface | mean ax, model (m/s²) | recorded | stop time, model (s) | recorded |", "|---|---|---|---|---|"]
+           "| surface | mean ax, model (m/s²) | model, 10–90 % of draws | recorded | stop time, model (s) | recorded |",
+           "|---|---|---|---|---|---|"]
     for s in surfaces:
-        vals = [res[f"closed_loop.{s}.{k}"] for k in ("ax_model", "ax_recorded", "stop_s_model", "stop_s_recorded")]
-        out.append(f"| {s} | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
+        r = {k: res.get(f"closed_loop.{s}.{k}", float("nan"))
+             for k in ("ax_model", "ax_model_p10", "ax_model_p90", "ax_recorded", "stop_s_model", "stop_s_recorded")}
+        out.append(f"| {s} | {r['ax_model']:.3g} | {r['ax_model_p10']:.3g} … {r['ax_model_p90']:.3g} | "
+                   f"{r['ax_recorded']:.3g} | {r['stop_s_model']:.3g} | {r['stop_s_recorded']:.3g} |")
     return "\n".join(out) + "\n"
 
 

@@ -53,6 +53,14 @@ def test_a_latent_model_draws_each_episode_anew(episodes, norm, seeded):
     assert out.shape == (4, len(tr)) and (out.std(0) > 0).all()
 
 
+def test_the_check_reports_a_latent_models_spread_of_worlds_from_one_onset(dataset, episodes, norm, seeded):
+    val = episodes[1]  # one run, recorded with rule on split friction
+    latent = DynamicsModel(ModelConfig(20, 16, (16,), 0.0, latent=2), norm).eval()
+    res = rule_by_surface(latent, val, read_manifest(dataset), 20, h_max=30)
+    assert res["split.ax_model_p10"] < res["split.ax_model_p90"]  # the draws are different worlds
+    assert res["split.ax_model_p10"] <= res["split.ax_model"] <= res["split.ax_model_p90"]
+
+
 class _Decrease:
     """Code 2 on every wheel (a real controller of the interface, written out here)."""
 
@@ -68,12 +76,17 @@ def test_rule_by_surface_checks_the_rule_runs_per_surface(dataset, episodes, mod
     tr, val = episodes  # train: low random, high random, high rule; validation: split rule
     high = rule_by_surface(model, tr, man, 20, h_max=30)
     split = rule_by_surface(model, val, man, 20, h_max=30)
-    assert set(high) == {f"high.{k}_{s}" for k in ("ax", "stop_s") for s in ("model", "recorded")}
+    assert set(high) == {f"high.{k}_{s}" for k in ("ax", "stop_s") for s in ("model", "recorded")} | {
+        "high.ax_model_p10", "high.ax_model_p90"}
     assert {k.split(".")[0] for k in split} == {"split"}
+    # one split-friction run, a model without a latent: its 8 draws are one world, no spread
+    assert split["split.ax_model_p10"] == pytest.approx(split["split.ax_model_p90"])
+    assert split["split.ax_model_p10"] == pytest.approx(split["split.ax_model"])
     assert high["high.ax_recorded"] < split["split.ax_recorded"] < 0  # asphalt brakes harder than split friction
     assert high["high.stop_s_model"] <= 30 * 0.02 + 1e-9
     randoms = EpisodeSet(tr.ids[:2], tr.obs[:2], tr.u[:2], tr.length[:2])
     assert rule_by_surface(model, randoms, man, 20) == {}
     table = closed_loop_table({f"closed_loop.{k}": v for k, v in (high | split).items()})
     assert "| high |" in table and "| split |" in table
+    assert f"{high['high.ax_model_p10']:.3g} … {high['high.ax_model_p90']:.3g}" in table
     assert closed_loop_table({}) == ""
