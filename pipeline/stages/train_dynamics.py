@@ -127,7 +127,7 @@ def closed_loop_table(res: dict[str, float]) -> str:
            "| surface | mean ax, model (m/s²) | model, 10–90 % of draws | recorded | stop time, model (s) | recorded |",
            "|---|---|---|---|---|---|"]
     for s in surfaces:
-        r = {k: res.get(f"closed_loop.{s}.{k}", float("nan"))
+        r = {k: res[f"closed_loop.{s}.{k}"]
              for k in ("ax_model", "ax_model_p10", "ax_model_p90", "ax_recorded", "stop_s_model", "stop_s_recorded")}
         out.append(f"| {s} | {r['ax_model']:.3g} | {r['ax_model_p10']:.3g} … {r['ax_model_p90']:.3g} | "
                    f"{r['ax_recorded']:.3g} | {r['stop_s_model']:.3g} | {r['stop_s_recorded']:.3g} |")
