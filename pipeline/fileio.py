@@ -44,6 +44,23 @@ def write_json(path: str | Path, obj: Any) -> Path:
     return write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=float) + "\n")
 
 
+def write_tensors(path: str | Path, tensors: dict[str, Any]) -> Path:
+    """Save a dict of tensors with ``torch.save``, atomically, byte for byte the same for the same tensors.
+
+    Saved to a file, ``torch.save`` names the archive's folder after the (random) temp file; saved to a buffer,
+    it uses a fixed name, so the same weights give the same file (and DVC hash) run after run.
+    """
+    import io
+
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(tensors, buf)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buf.getvalue())
+    return Path(path)
+
+
 @contextmanager
 def atomic_dir(path: str | Path) -> Iterator[Path]:
     """Yield a temp folder to fill; on success it replaces ``path`` whole (the old folder is removed)."""

@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -35,6 +36,21 @@ def test_bad_input_exits_with_a_message(tmp_path, capsys):
     bad.write_text("collect:\n  runs_per_cell: 3\n  flux_capacitor: 1\n")
     assert main(["collect", "--params", str(bad), "--out", str(tmp_path)]) == 2
     assert "flux_capacitor" in capsys.readouterr().err
+
+
+def test_readme_result_tables_are_generated_from_stage_outputs():
+    """Every generated README block names a file under a ``dvc.yaml`` stage output, and the results people read
+    (the model's validation, the policy's checks) are generated, not typed (hand-copied tables went stale)."""
+    import yaml
+
+    from pipeline.readme import BLOCK
+
+    root = Path(__file__).resolve().parents[1]
+    outs = [o for st in yaml.safe_load((root / "dvc.yaml").read_text())["stages"].values() for o in st["outs"]]
+    sources = [m["src"] for m in BLOCK.finditer((root / "README.md").read_text())]
+    for src in sources:
+        assert any(src.startswith(o.replace("${collect.campaign}", "") + "/") for o in outs), src
+    assert {"data/dynamics/validation.md", "data/policy/checks.md"} <= set(sources)
 
 
 def test_console_script_is_installed():

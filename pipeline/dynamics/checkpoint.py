@@ -8,7 +8,7 @@ import torch
 
 from pipeline.contract import OBS_CHANNELS
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
-from pipeline.fileio import atomic_path, read_artefact_config, write_json
+from pipeline.fileio import read_artefact_config, write_json, write_tensors
 
 WEIGHTS, CONFIG = "model.pt", "config.json"
 FORMAT = "reinvbc-dynamics/1"
@@ -18,8 +18,7 @@ def save(model: DynamicsModel, folder: str | Path, extra: dict | None = None) ->
     """``folder/model.pt`` (state dict: weights and normalisation) and ``folder/config.json``, atomically."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    with atomic_path(folder / WEIGHTS) as tmp:
-        torch.save({k: v.detach().cpu() for k, v in model.state_dict().items()}, tmp)
+    write_tensors(folder / WEIGHTS, {k: v.detach().cpu() for k, v in model.state_dict().items()})
     write_json(folder / CONFIG, {"format": FORMAT, "channels": list(OBS_CHANNELS), "model": model.cfg.to_json(),
                                  **(extra or {})})
     return folder

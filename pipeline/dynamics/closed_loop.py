@@ -17,7 +17,7 @@ import torch
 from pipeline.contract import DT_CONTROL, OBS_CHANNELS
 from pipeline.dynamics.data import EpisodeSet
 from pipeline.dynamics.env import I_V, ModelEnv, onset_index
-from pipeline.dynamics.validate import V_EPS, Rollable
+from pipeline.dynamics.validate import V_EPS, Rollable, steps_to_stop
 from pipeline.sim.controllers import Controller, RuleController
 
 I_AX = OBS_CHANNELS.index("ax")
@@ -27,9 +27,7 @@ def recorded(eps: EpisodeSet, start: torch.Tensor) -> dict[str, np.ndarray]:
     """The recording from ``start`` to standstill: mean longitudinal acceleration ``ax`` (m/s²) and ``stop_s``."""
     ax, stop = [], []
     for e in range(len(eps)):
-        v = eps.obs[e, start[e]:eps.length[e], I_V]
-        stopped = np.flatnonzero(v.numpy() < V_EPS)
-        n = int(stopped[0]) if stopped.size else len(v)
+        n = steps_to_stop(eps.obs[e, start[e]:eps.length[e], I_V].numpy())
         ax.append(float(eps.obs[e, start[e] + 1:start[e] + 1 + n, I_AX].mean()))
         stop.append(n * DT_CONTROL)
     return {"ax": np.array(ax), "stop_s": np.array(stop)}

@@ -14,7 +14,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS
+from pipeline.contract import DT_CONTROL, OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS
 from pipeline.dynamics.data import EpisodeSet
 from pipeline.dynamics.graph import BODY
 
@@ -47,9 +47,14 @@ def rollout(model: Rollable, eps: EpisodeSet, h: int, device: str = "cpu") -> to
     return pred.cpu()
 
 
+def steps_to_stop(v: np.ndarray) -> int:
+    """Steps of the speed trace ``v`` (km/h) before it first falls below ``V_EPS``; ``len(v)`` when it never does."""
+    below = np.flatnonzero(v < V_EPS)
+    return int(below[0]) if below.size else len(v)
+
+
 def _stop_time(v: np.ndarray, n: int) -> float:
-    below = np.flatnonzero(v[:n] < V_EPS)
-    return below[0] * 0.02 if below.size else n * 0.02
+    return steps_to_stop(v[:n]) * DT_CONTROL
 
 
 def metrics(pred: torch.Tensor, eps: EpisodeSet, h: int, scale: torch.Tensor) -> dict[str, float]:

@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 
 from pipeline.contract import OBS_CHANNELS
-from pipeline.fileio import atomic_path, read_artefact_config, write_json
+from pipeline.fileio import read_artefact_config, write_json, write_tensors
 from pipeline.policy.act import Policy
 from pipeline.policy.features import state_dim
 from pipeline.policy.nets import Actor
@@ -24,8 +24,7 @@ def save(policy: Policy, folder: str | Path, hidden: tuple[int, ...], extra: dic
     folder.mkdir(parents=True, exist_ok=True)
     state = {f"actor.{k}": v.detach().cpu() for k, v in policy.actor.state_dict().items()}
     state |= {"obs_mean": policy.obs_mean.detach().cpu(), "obs_std": policy.obs_std.detach().cpu()}
-    with atomic_path(folder / WEIGHTS) as tmp:
-        torch.save(state, tmp)
+    write_tensors(folder / WEIGHTS, state)
     write_json(folder / CONFIG, {"format": FORMAT, "channels": list(OBS_CHANNELS), "h": policy.h,
                                  "hidden": list(hidden), "net": policy.actor.kind, **(extra or {})})
     return folder

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from pipeline.sim.env import _Core, default_sampler
+from pipeline.sim.env import BrakingBatch, default_sampler
 from pipeline.sim.scenarios import IN_DISTRIBUTION
 
 
@@ -19,7 +19,7 @@ class SimWindowEnv:
 
     def __init__(self, batch: int, h: int, h_max: int, seed: int = 0, speed_kmh: tuple[float, float] = (40.0, 40.0),
                  scenarios: tuple[str, ...] = IN_DISTRIBUTION) -> None:
-        self.core = _Core(batch, h, default_sampler(scenarios, speed_kmh), None, h_max + h, 1.0)
+        self.core = BrakingBatch(batch, h, default_sampler(scenarios, speed_kmh), None, h_max + h, 1.0)
         self.rng = np.random.default_rng(seed)
         self.b, self.h, self.device = batch, h, "cpu"
 

@@ -49,8 +49,14 @@ def default_sampler(scenarios: Sequence[str] = IN_DISTRIBUTION, speed_kmh: tuple
     return sample
 
 
-class _Core:
-    """What the single and the vector env share: the batch, its windows, rewards and termination."""
+class BrakingBatch:
+    """A batch of ``n`` simulated stops as h-step observation windows: the batch, rewards and termination.
+
+    What the single and the vector Gymnasium envs share, and what other loops drive directly
+    (``pipeline.policy.sim_env``): ``reset_all``/``reset_rows`` start episodes whose pre-roll fills one window,
+    ``step(actions (n, 4))`` returns (window, reward, terminated, truncated, info); ``window`` (n, h, 18) and
+    ``steps`` are public state.
+    """
 
     def __init__(self, n: int, h: int, sampler: EpisodeSampler, config: SimConfig | None, max_steps: int,
                  v_eps_kmh: float) -> None:
@@ -96,7 +102,7 @@ class BrakingEnv(gym.Env):
 
     def __init__(self, h: int = 20, sampler: EpisodeSampler | None = None, config: SimConfig | None = None,
                  max_steps: int = 1000, v_eps_kmh: float = 1.0) -> None:
-        self.core = _Core(1, h, sampler or default_sampler(), config, max_steps, v_eps_kmh)
+        self.core = BrakingBatch(1, h, sampler or default_sampler(), config, max_steps, v_eps_kmh)
         self.observation_space = self.core.single_obs_space
         self.action_space = self.core.single_act_space
 
@@ -120,7 +126,7 @@ class BrakingVectorEnv(VectorEnv):
     def __init__(self, num_envs: int, h: int = 20, sampler: EpisodeSampler | None = None,
                  config: SimConfig | None = None, max_steps: int = 1000, v_eps_kmh: float = 1.0) -> None:
         self.num_envs = num_envs
-        self.core = _Core(num_envs, h, sampler or default_sampler(), config, max_steps, v_eps_kmh)
+        self.core = BrakingBatch(num_envs, h, sampler or default_sampler(), config, max_steps, v_eps_kmh)
         self.single_observation_space = self.core.single_obs_space
         self.single_action_space = self.core.single_act_space
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)

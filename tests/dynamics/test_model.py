@@ -127,6 +127,8 @@ def test_save_load_round_trip_and_mismatch(episodes, norm, tmp_path, seeded, lat
         a = model.predict(model.warm_up(obs[:, :8]), obs[:, 7], u[:, 7], obs[:, 8])[0]
         b = back.predict(back.warm_up(obs[:, :8]), obs[:, 7], u[:, 7], obs[:, 8])[0]
     assert torch.equal(a, b) and back.cfg.latent == latent
+    checkpoint.save(back, tmp_path / "again")  # the same weights, the same bytes
+    assert (tmp_path / "m" / "model.pt").read_bytes() == (tmp_path / "again" / "model.pt").read_bytes()
     import json
 
     cfg = json.loads((tmp_path / "m" / "config.json").read_text())

@@ -31,6 +31,10 @@ def test_round_trip_acts_the_same_and_keeps_provenance(tmp_path, net):
     state = torch.load(tmp_path / "p" / checkpoint.WEIGHTS, weights_only=True)
     assert {"obs_mean", "obs_std"} <= set(state)
     assert not list((tmp_path / "p").glob(".partial*"))
+    # the same weights give the same bytes (torch.save into a file names its archive after the temp file)
+    checkpoint.save(pol, tmp_path / "q", (16,), {"dataset_digest": "abc"})
+    for name in (checkpoint.WEIGHTS, checkpoint.CONFIG):
+        assert (tmp_path / "p" / name).read_bytes() == (tmp_path / "q" / name).read_bytes()
 
 
 def test_load_errors_say_what_is_wrong(tmp_path):
