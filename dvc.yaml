@@ -99,8 +99,8 @@ plots:
       y_label: normalised RMSE
   - data/policy/learning_curves.csv:
       x: iteration
-      y: [return, reward_speed, reward_yaw, reward_slip]
-      title: SAC in the learned model - episode return and reward terms per window
+      y: [return, model.total, reward_speed, reward_yaw, reward_slip]
+      title: SAC in the learned model - episode return (training episodes; model.total from fixed starts) and reward terms per window
       x_label: iteration (model steps of the batch)
       y_label: per-episode sum
   - sim_check:

@@ -8,15 +8,18 @@ import numpy as np
 
 CURVE_KEYS: tuple[str, ...] = (
     "critic_loss", "actor_loss", "alpha", "entropy", "q", "return", "reward_speed", "reward_yaw", "reward_slip",
-    "length", "sim.distance_high", "sim.distance_low", "sim.distance_split", "sim.deviation_max",
+    "length", "model.total", "sim.distance_high", "sim.distance_low", "sim.distance_split", "sim.deviation_max",
     "sim.lockup_share", "sim.score",
 )
 PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("critic loss", ("critic_loss",)), ("actor loss", ("actor_loss",)), ("temperature alpha", ("alpha",)),
-    ("model return per episode", ("return",)), ("reward terms per episode", ("reward_speed", "reward_yaw",
-                                                                              "reward_slip")),
+    ("model return per episode", ("return", "model.total")),
+    ("reward terms per episode", ("reward_speed", "reward_yaw", "reward_slip")),
     ("simulator: distance (m)", ("sim.distance_high", "sim.distance_low", "sim.distance_split")),
 )
+
+#: legend names where the key alone does not say it
+LABELS = {"return": "training episodes", "model.total": "fixed starts, deterministic"}
 
 
 def mean_se(rows: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -44,7 +47,7 @@ def plot_curves(rows: list[dict], path: str | Path, baselines: dict[str, dict[st
             its, mean, se = mean_se(rows, key)
             if not len(its):
                 continue
-            line, = ax.plot(its, mean, lw=1.3, label=key.removeprefix("sim.").removeprefix("reward_"))
+            line, = ax.plot(its, mean, lw=1.3, label=LABELS.get(key, key.removeprefix("sim.").removeprefix("reward_")))
             ax.fill_between(its, mean - se, mean + se, color=line.get_color(), alpha=0.25)
             if baselines and key.startswith("sim."):
                 for style, res in zip((":", "-.", "--"), baselines.values(), strict=False):

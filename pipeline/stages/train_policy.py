@@ -18,6 +18,7 @@ import dataclasses
 import json
 import math
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import mlflow
@@ -43,6 +44,9 @@ REGISTERED_MODEL = "reinvbc-policy"
 REGISTRY_FILE = "registry.json"  #: in data/policy: which registered version the folder holds
 BASELINES = ("rule", "no_control", "abs")
 MODEL_CHECK_EPISODES = 256  #: model episodes per controller in the model-vs-simulator ranking
+#: fixed model start windows on which every window's deterministic policy is scored (``model.*`` in the curves):
+#: the "best by model return" criterion
+MODEL_WINDOW_EPISODES = 128
 
 
 def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/decoded",
@@ -60,6 +64,15 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds)
     baselines = {name: check.baseline(name) for name in BASELINES}
     provenance = {"dataset_digest": digest, "dynamics_run_id": dyn_doc.get("mlflow_run_id", "unknown")}
+    # the same starts for every window and seed; an env of its own, so that scoring leaves training's draws alone
+    window_env = ModelEnv(model, train_eps, model.cfg.h, MODEL_WINDOW_EPISODES, cfg.train.h_max, seed=0,
+                          device=device, braking_starts=True)
+
+    def evaluate(policy: Policy) -> dict[str, float]:
+        """A window's checks of the current policy, deterministic: the simulated car, and the model from fixed
+        starts (the training episodes' ``return`` mixes the exploring policies of several windows)."""
+        return check.policy(policy) | model_returns(window_env, _policy_act(policy), cfg.steering_ratio,
+                                                    cfg.wheelbase_m)
 
     with tracking.stage_run("train_policy", {"policy": params.get("policy", {})},
                             tags={**provenance, "device": device}) as parent, atomic_dir(out) as tmp:
@@ -78,7 +91,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
 
                 _, records = train_policy(env, norm, cfg.steering_ratio, cfg.wheelbase_m,
                                           dataclasses.replace(cfg.train, seed=seed), cfg.sac,
-                                          evaluate=check.policy, log=log, recorded=train_eps)
+                                          evaluate=evaluate, log=log, recorded=train_eps)
                 rows += [{"seed": seed, **r} for r in records]
                 best[seed] = tracker
         chosen_seed = min(best, key=lambda s: best[s].score(cfg.output))
@@ -117,7 +130,8 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
 
 
 class BestTracker:
-    """Keeps the best actor by simulator score (lower) and by model return (higher) while a seed trains."""
+    """Keeps the best actor by simulator score (lower) and by model return from the fixed starts (higher) while
+    a seed trains."""
 
     def __init__(self) -> None:
         self.best: dict[str, tuple[float, dict, Policy | None]] = {"sim": (math.inf, {}, None),
@@ -125,11 +139,10 @@ class BestTracker:
 
     def update(self, iteration: int, rec: dict[str, float], policy: Policy) -> None:
         """Take a window's record; keep a frozen copy of ``policy`` when it is the best by either criterion."""
-        keys = {"sim": rec.get("sim.score", math.inf), "model": -rec.get("return", -math.inf)}
+        keys = {"sim": rec["sim.score"], "model": -rec["model.total"]}
         for which, score in keys.items():
             if score < self.best[which][0]:
-                summary = {"iteration": iteration, "model_return": rec.get("return", float("nan")),
-                           "sim_score": rec.get("sim.score", float("nan"))}
+                summary = {"iteration": iteration, "model_return": rec["model.total"], "sim_score": rec["sim.score"]}
                 self.best[which] = (score, summary, _frozen(policy))
 
     def score(self, which: str) -> float:
@@ -148,8 +161,13 @@ class BestTracker:
 def _actors(policy: Policy) -> dict:
     """The baselines and ``policy`` as functions of the model's windows, for :func:`model_returns`."""
     acts = {name: controller_act(make_controller(name)) for name in BASELINES}
-    acts["policy"] = lambda w: torch.as_tensor(policy.act(w.cpu()), device=w.device)
+    acts["policy"] = _policy_act(policy)
     return acts
+
+
+def _policy_act(policy: Policy) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``policy`` as a function of the model's windows (on the model's device)."""
+    return lambda w: torch.as_tensor(policy.act(w.cpu()), device=w.device)
 
 
 def checks_table(scores: dict[str, dict[str, float]]) -> str:

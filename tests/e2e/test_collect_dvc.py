@@ -160,6 +160,14 @@ def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
     assert checkpoint.load(out / "by_model_return").h == 20
     rows = (out / "learning_curves.csv").read_text().splitlines()
     assert rows[0].startswith("seed,iteration,critic_loss") and len(rows) == 1 + 2  # 60 iterations / 30
+    # "best by model return" is the best window by the deterministic policy's return from the fixed starts
+    import csv
+
+    curves = list(csv.DictReader((out / "learning_curves.csv").open()))
+    by_model = checkpoint.read_config(out / "by_model_return")
+    best = max(curves, key=lambda r: float(r["model.total"]))
+    assert by_model["iteration"] == int(best["iteration"])
+    assert by_model["model_return"] == pytest.approx(float(best["model.total"]))
     checks = json.loads((out / "checks.json").read_text())
     assert set(checks) == {"rule", "no_control", "abs", "policy"}
     assert checks["abs"]["sim.lockup_share"] == 0 and checks["no_control"]["sim.lockup_share"] == 1

@@ -55,12 +55,12 @@ def test_best_tracker_keeps_frozen_copies_by_each_criterion():
     pol = Policy(actor, torch.zeros(18), torch.ones(18), 2)
     tracker = BestTracker()
     x = torch.randn(5, 2, 18)
-    tracker.update(10, {"return": -50.0, "sim.score": 3.0}, pol)
+    tracker.update(10, {"model.total": -50.0, "sim.score": 3.0}, pol)
     first = pol.act(x)
     with torch.no_grad():
         for p in actor.parameters():
             p.add_(torch.randn_like(p))
-    tracker.update(20, {"return": -40.0, "sim.score": 5.0}, pol)  # better model return, worse car
+    tracker.update(20, {"model.total": -40.0, "sim.score": 5.0}, pol)  # better model return, worse car
     assert tracker.summary("sim")["iteration"] == 10 and tracker.summary("model")["iteration"] == 20
     assert np.array_equal(tracker.policy("sim").act(x), first)  # a copy, not the training actor
     assert tracker.score("sim") == 3.0 and tracker.score("model") == 40.0
