@@ -1,11 +1,11 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
 from pipeline.cli import main
+from tests.conftest import ROOT
 
 
 def test_help_lists_stages_and_tools(capsys):
@@ -45,9 +45,8 @@ def test_readme_result_tables_are_generated_from_stage_outputs():
 
     from pipeline.readme import BLOCK
 
-    root = Path(__file__).resolve().parents[1]
-    outs = [o for st in yaml.safe_load((root / "dvc.yaml").read_text())["stages"].values() for o in st["outs"]]
-    sources = [m["src"] for m in BLOCK.finditer((root / "README.md").read_text())]
+    outs = [o for st in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].values() for o in st["outs"]]
+    sources = [m["src"] for m in BLOCK.finditer((ROOT / "README.md").read_text())]
     for src in sources:
         assert any(src.startswith(o.replace("${collect.campaign}", "") + "/") for o in outs), src
     assert {"data/dynamics/validation.md", "data/policy/checks.md"} <= set(sources)
