@@ -65,7 +65,11 @@ policy:
   iterations: 9000             # model steps of the whole batch (one SAC update each after the warm-up)
   updates_per_iteration: 1
   n_step: 1                    # rewards summed per critic target (1 = the paper's one-step SAC)
-  recorded_share: 0.5          # share of each SAC batch from the recorded braking steps (paper: 0, model only)
+  decisions: slip              # a choice is a per-wheel slip target turned into valve codes (paper: valve codes)
+  aug_mode: scale              # speed augmentation scales v and w together: slip-preserving (paper: shift)
+  input_scales: floored        # policy input std floored at physical scales: curves stay a few units (paper: data)
+  heading_weight: 20.0         # reward: - w * |heading error| (rad) beside the contract's (paper: 0; logged apart)
+  recorded_share: 0.0          # share of each SAC batch from the recorded braking steps (valve decisions only)
   warmup_iterations: 50        # uniform random valve codes first
   buffer: 200000
   h_max: 400                   # H_max: steps per model episode (full length: a stop takes 60-200)

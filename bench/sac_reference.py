@@ -3,32 +3,44 @@
 The model-based run is what the ``train_policy`` stage does; the simulator run is the reference it cannot beat:
 the same ``train_policy`` loop with ``SimWindowEnv`` in place of ``ModelEnv``. Both check their policy on the
 simulated car every window; the script prints both learning curves and the ratio of final simulator scores
-(model-trained / simulator-trained; 1.0 = the model costs nothing). Uses ``params.yaml:policy`` (speed
-augmentation off for the reference: the simulator can brake at any speed) and ``data/dynamics``.
+(model-trained / simulator-trained; 1.0 = the model costs nothing). Uses ``params.yaml:policy`` and
+``data/dynamics`` (its normalisation; the model run also its dynamics and ``data/decoded``). The simulator run
+keeps the speed augmentation only where it preserves slip (``aug_mode: scale``): its stops run at 40 km/h.
 Both runs mix ``recorded_share`` of each batch from the recorded braking steps, as the stage does.
-Usage: ``python bench/sac_reference.py [--iterations 3000] [--eval-every 500] [--set recorded_share=0]``.
+
+``--out DIR`` writes, per run, the window with the best simulator check as a policy folder ``DIR/policy`` (the
+simulator run; ``DIR/policy_model`` for the model run) and the curves as ``DIR/curves_<run>.csv``: a folder that
+``reinvbc evaluate --policy DIR/policy`` and ``reinvbc simulate --policy DIR/policy`` take.
+Usage: ``python bench/sac_reference.py [--iterations 3000] [--eval-every 500] [--seed 3] [--out DIR]
+[--only simulator] [--set recorded_share=0]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import csv
 import dataclasses
+import math
 import platform
 import time
+from pathlib import Path
 
 import torch
 import yaml
 
 from pipeline.config import load_params, policy_config
 from pipeline.dynamics import checkpoint
-from pipeline.dynamics.data import load_split
+from pipeline.dynamics.data import Normaliser, load_split
 from pipeline.dynamics.env import ModelEnv
+from pipeline.policy import checkpoint as policy_checkpoint
+from pipeline.policy.act import Policy
 from pipeline.policy.check import SimCheck
 from pipeline.policy.sim_env import SimWindowEnv
 from pipeline.policy.train import train_policy
 
-KEYS = ("return", "q", "entropy", "sim.distance_high", "sim.distance_low", "sim.distance_split", "sim.lockup_share",
-        "sim.return", "sim.score")
+KEYS = ("return", "reward_paper", "q", "entropy", "sim.distance_high", "sim.distance_low", "sim.distance_split",
+        "sim.deviation_max", "sim.lockup_share", "sim.return", "sim.score")
 
 
 def main() -> None:
@@ -36,6 +48,8 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=3000)
     ap.add_argument("--eval-every", type=int, default=500)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, help="SAC seed (default: the first of params.yaml policy.seeds)")
+    ap.add_argument("--out", type=Path, help="write the best-checked policy folder(s) and the curves here")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a setting of params.yaml policy (SACParams or PolicyTrainParams), e.g. n_step=5")
     ap.add_argument("--only", choices=("model", "simulator"), help="run one of the two")
@@ -46,30 +60,52 @@ def main() -> None:
         key, value = kv.split("=", 1)
         params["policy"][key] = yaml.safe_load(value)
     cfg = policy_config(params)
-    model = checkpoint.load("data/dynamics")
-    norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
-    tp = dataclasses.replace(cfg.train, iterations=a.iterations, eval_every=a.eval_every, seed=cfg.seeds[0])
+    train = load_split("data/decoded", "train")
+    model = checkpoint.load("data/dynamics") if a.only != "simulator" else None
+    fit = Normaliser.fit(train)  # what the model normalises with (its training split)
+    norm = {"obs_mean": fit.obs_mean, "obs_std": fit.obs_std}
+    h = model.cfg.h if model else int(params["dynamics"]["h"])
+    seed = cfg.seeds[0] if a.seed is None else a.seed
+    tp = dataclasses.replace(cfg.train, iterations=a.iterations, eval_every=a.eval_every, seed=seed)
     sp = cfg.sac
     check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds)
-    train = load_split("data/decoded", "train")
-    envs = {"model": ModelEnv(model, train, model.cfg.h, tp.envs, tp.h_max,
-                              seed=tp.seed, braking_starts=True),
-            "simulator": SimWindowEnv(tp.envs, model.cfg.h, tp.h_max, seed=tp.seed)}
+    envs = {"model": lambda: ModelEnv(model, train, h, tp.envs, tp.h_max, seed=tp.seed, braking_starts=True),
+            "simulator": lambda: SimWindowEnv(tp.envs, h, tp.h_max, seed=tp.seed)}
     final = {}
     print(f"# {platform.processor() or platform.machine()}, torch {torch.__version__}, {a.threads} threads")
     print(f"# {tp}\n# {sp}")
-    for name, env in envs.items():
+    for name, make_env in envs.items():
         if a.only and name != a.only:
             continue
-        p = tp if name == "model" else dataclasses.replace(tp, aug_low_kmh=0.0, aug_high_kmh=0.0)
+        p = tp if name == "model" or tp.aug_mode == "scale" else dataclasses.replace(tp, aug_low_kmh=0.0,
+                                                                                     aug_high_kmh=0.0)
+        best: dict = {"score": math.inf}
+
+        def keep(iteration: int, rec: dict[str, float], policy: Policy, best: dict = best) -> None:
+            if rec["sim.score"] < best["score"]:
+                best.update(score=rec["sim.score"], iteration=iteration,
+                            policy=Policy(copy.deepcopy(policy.actor), policy.obs_mean, policy.obs_std, policy.h,
+                                          policy.decisions))
+
         t0 = time.time()
-        _, recs = train_policy(env, norm, cfg.steering_ratio, cfg.wheelbase_m, p, sp, check.policy,
-                               progress=False, recorded=train)
-        print(f"## SAC in the {name} ({time.time() - t0:.0f} s)")
+        _, recs = train_policy(make_env(), norm, cfg.steering_ratio, cfg.wheelbase_m, p, sp, check.policy,
+                               log=keep, progress=False, recorded=train)
+        print(f"## SAC in the {name} ({time.time() - t0:.0f} s), seed {seed}")
         print("| iteration | " + " | ".join(KEYS) + " |\n|---|" + "---|" * len(KEYS))
         for r in recs:
             print(f"| {r['iteration']} | " + " | ".join(f"{r.get(k, float('nan')):.3g}" for k in KEYS) + " |")
-        final[name] = min(r["sim.score"] for r in recs)
+        print(f"best simulator check: iteration {best['iteration']}, score {best['score']:.3g}")
+        final[name] = best["score"]
+        if a.out:
+            folder = a.out / ("policy" if name == "simulator" else "policy_model")
+            policy_checkpoint.save(best["policy"], folder, sp.hidden, {
+                "trained_in": name, "seed": seed, "iteration": best["iteration"], "sim_score": best["score"],
+                "settings": {**dataclasses.asdict(p), **dataclasses.asdict(sp)}})
+            with open(a.out / f"curves_{name}.csv", "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=sorted({k for r in recs for k in r}))
+                w.writeheader()
+                w.writerows(recs)
+            print(f"wrote {folder}")
     if len(final) < 2:
         return
     print(f"best simulator score: model-trained {final['model']:.3g}, simulator-trained {final['simulator']:.3g}, "

@@ -201,6 +201,17 @@ def policy_config(params: dict) -> PolicyConfig:
     if not cfg.seeds or cfg.output not in ("sim", "model") or cfg.sac.net not in NETS:
         raise ValueError(f"params policy: need at least one seed, output 'sim' or 'model', and net one of {NETS}")
     t = cfg.train
+    from pipeline.policy.augment import MODES
+    from pipeline.policy.decisions import KINDS
+    from pipeline.policy.features import SCALES
+
+    for key, value, known in (("decisions", t.decisions, KINDS), ("aug_mode", t.aug_mode, MODES),
+                              ("input_scales", t.input_scales, SCALES)):
+        if value not in known:
+            raise ValueError(f"params policy.{key}: {value!r} is not one of {', '.join(known)}")
+    if t.recorded_share and (t.decisions != "valve" or t.heading_weight):
+        raise ValueError("params policy.recorded_share > 0 needs decisions: valve and heading_weight: 0 (recorded "
+                         "valve codes are not slip choices; recorded returns hold the contract's reward only)")
     if t.iterations < 1 or t.envs < 1 or t.n_step < 1 or t.aug_low_kmh > t.aug_high_kmh \
             or not 0.0 <= t.recorded_share < 1.0:
         raise ValueError("params policy: need iterations >= 1, envs >= 1, n_step >= 1, aug_low_kmh <= "

@@ -17,3 +17,7 @@ policy:
   gamma: 0.99
   tau: 0.005
   recorded_share: 0.0   # the paper's Algorithm 1 trains on model roll-outs only
+  decisions: valve      # the paper's action: the four valve codes per wheel
+  aug_mode: shift       # v_aug added to v and w
+  input_scales: data    # the training data's mean/std
+  heading_weight: 0.0   # the contract's reward only

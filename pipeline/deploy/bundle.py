@@ -2,7 +2,9 @@
 
 A bundle folder holds ``policy.ts`` (TorchScript) and ``policy.onnx`` (ONNX opset 17), both mapping
 ``window (B, h, 18)`` float32 observations in contract units (oldest first; the normalisation is inside the
-graph) to ``logits (B, 4, 4)`` and ``codes (B, 4)`` int64 (wheel order fl, fr, rl, rr; contract valve codes);
+graph) to ``logits (B, 4, 4)`` and ``codes (B, 4)`` int64 (wheel order fl, fr, rl, rr; contract valve codes;
+for a policy whose decisions are slip targets, ``policy/decisions.py``, the graph holds the inner loop too and
+``logits`` is the one-hot of the codes);
 ``normalisation.json`` (mean and std per channel and the input's layout with its slip features, for anyone
 reimplementing it on a microcontroller);
 the DBC and the signal map the controller decodes with; and ``bundle.json`` — h, channels, action codes,
@@ -29,7 +31,8 @@ from pipeline.canbus.dbc import file_sha256
 from pipeline.contract import OBS_CHANNELS, WHEELS, Valve
 from pipeline.fileio import atomic_dir, write_json
 from pipeline.policy.act import Policy
-from pipeline.policy.features import input_layout, state_features
+from pipeline.policy.decisions import describe
+from pipeline.policy.features import input_layout
 
 FORMAT = "reinvbc-bundle/1"
 MANIFEST = "bundle.json"
@@ -43,12 +46,14 @@ class PolicyGraph(nn.Module):
 
     def __init__(self, policy: Policy) -> None:
         super().__init__()
+        self.policy = Policy(policy.actor, policy.obs_mean.detach().clone().float(),
+                             policy.obs_std.detach().clone().float(), policy.h, policy.decisions)
         self.actor = policy.actor
-        self.register_buffer("mean", policy.obs_mean.detach().clone().float())
-        self.register_buffer("std", policy.obs_std.detach().clone().float())
+        self.register_buffer("mean", self.policy.obs_mean)
+        self.register_buffer("std", self.policy.obs_std)
 
     def forward(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        logits = self.actor(state_features(window, self.mean, self.std))
+        logits = self.policy.code_scores(window)
         return logits, logits.argmax(-1)
 
 
@@ -126,7 +131,7 @@ class Verification:
 def verify(policy: Policy, runtime: Runtime, states: np.ndarray) -> Verification:
     """Codes and logits of ``runtime`` vs the torch policy on ``states (N, h, 18)``."""
     with torch.no_grad():
-        ref = policy.actor(policy.state(torch.as_tensor(states, dtype=torch.float32))).numpy()
+        ref = policy.code_scores(torch.as_tensor(states, dtype=torch.float32)).numpy()
     got = runtime.logits(states)
     top2 = np.sort(ref, axis=-1)[..., -2:]
     tie = np.any(top2[..., 1] - top2[..., 0] <= LOGIT_TOLERANCE, axis=1)
@@ -152,7 +157,7 @@ def write_bundle(policy: Policy, out: str | Path, states: np.ndarray, dbc: Path,
                 f"{c.max_logit_diff:.2e} (tolerance {LOGIT_TOLERANCE:g})" for c in bad))
         write_json(tmp / "normalisation.json", {"channels": list(OBS_CHANNELS), "h": policy.h,
                                                 "mean": policy.obs_mean.tolist(), "std": policy.obs_std.tolist(),
-                                                "input": input_layout()})
+                                                "input": input_layout(), "decisions": describe(policy.decisions)})
         shutil.copy2(dbc, tmp / dbc.name)
         shutil.copy2(signals, tmp / signals.name)
         files = sorted(p.name for p in tmp.iterdir())
@@ -161,6 +166,7 @@ def write_bundle(policy: Policy, out: str | Path, states: np.ndarray, dbc: Path,
             "valve_codes": {v.name.lower(): int(v) for v in Valve}, "dt_control_s": 0.02,
             "inputs": {"window": ["batch", policy.h, len(OBS_CHANNELS)]}, "outputs": {"logits": ["batch", 4, 4],
                                                                                        "codes": ["batch", 4]},
+            "decisions": describe(policy.decisions),  # slip: the graph holds the inner loop; logits are one-hot codes
             "dbc": dbc.name, "signal_map": signals.name,
             "parameters": int(sum(p.numel() for p in policy.actor.parameters())),
             "sha256": {f: file_sha256(tmp / f) for f in files},

@@ -11,6 +11,7 @@ import torch
 from pipeline.contract import OBS_CHANNELS
 from pipeline.fileio import read_artefact_config, write_json, write_tensors
 from pipeline.policy.act import Policy
+from pipeline.policy.decisions import describe
 from pipeline.policy.features import state_dim
 from pipeline.policy.nets import Actor
 
@@ -26,7 +27,8 @@ def save(policy: Policy, folder: str | Path, hidden: tuple[int, ...], extra: dic
     state |= {"obs_mean": policy.obs_mean.detach().cpu(), "obs_std": policy.obs_std.detach().cpu()}
     write_tensors(folder / WEIGHTS, state)
     write_json(folder / CONFIG, {"format": FORMAT, "channels": list(OBS_CHANNELS), "h": policy.h,
-                                 "hidden": list(hidden), "net": policy.actor.kind, **(extra or {})})
+                                 "hidden": list(hidden), "net": policy.actor.kind,
+                                 "decisions": describe(policy.decisions), **(extra or {})})
     return folder
 
 
@@ -46,7 +48,11 @@ def load(folder: str | Path, device: str = "cpu") -> Policy:
     except RuntimeError as exc:
         raise ValueError(f"{folder}: the weights do not fit the saved config (h={h}, hidden={doc['hidden']}, "
                          f"net={net}): {str(exc).splitlines()[0]}") from None
-    return Policy(actor, state["obs_mean"], state["obs_std"], h)
+    kind = (doc.get("decisions") or {"kind": "valve"})["kind"]  # configs before the key: valve codes
+    try:
+        return Policy(actor, state["obs_mean"], state["obs_std"], h, kind)
+    except ValueError as exc:
+        raise ValueError(f"{folder}/{CONFIG}: {exc}") from None
 
 
 def read_config(folder: str | Path) -> dict:

@@ -22,6 +22,28 @@ PER_STEP = len(OBS_CHANNELS) + len(WHEEL_SPEED_CHANNELS)  #: input features per 
 CAR_CHANNELS: tuple[str, ...] = tuple(c for c in OBS_CHANNELS if c not in (*WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS))
 
 
+SCALES = ("data", "floored")
+#: the smallest std (contract units) the policy divides a channel by under ``floored`` input scales: a change the
+#: size of a 30-100 km/h stop, a 40 m curve at 30 km/h or a driver's pedal is then a few units, not thousands
+#: (straight-line data have a steering std of ~0.001 rad: a curve's 1 rad sat ~1600 sigma out)
+STD_FLOOR: dict[str, float] = {
+    "v": 25.0, **{c: 25.0 for c in WHEEL_SPEED_CHANNELS}, "ax": 3.0, "ay": 2.0, "az": 1.0, "pitch_rate": 0.05,
+    "roll_rate": 0.05, "yaw_rate": 0.1, **{c: 3.0 for c in PRESSURE_CHANNELS}, "f_brake": 100.0, "f_acc": 50.0,
+    "steer": 0.3,
+}
+
+
+def input_scales(mean: torch.Tensor, std: torch.Tensor, kind: str = "data") -> tuple[torch.Tensor, torch.Tensor]:
+    """The per-channel ``(mean, std)`` the policy normalises with: the training data's own (``data``, the paper's)
+    or with every std raised to at least ``STD_FLOOR`` (``floored``, the default profile)."""
+    if kind == "data":
+        return mean, std
+    if kind != "floored":
+        raise ValueError(f"unknown input scales {kind!r}; known: {', '.join(SCALES)}")
+    floor = torch.tensor([STD_FLOOR[c] for c in OBS_CHANNELS], dtype=std.dtype, device=std.device)
+    return mean, torch.maximum(std, floor)
+
+
 def state_dim(h: int) -> int:
     """Width of the network input for an ``h``-step window."""
     return h * PER_STEP

@@ -71,10 +71,10 @@ class RecordedTransitions:
         return self.obs[self.e[idx, None], end[:, None] + steps[None]]
 
     def sample(self, n: int, v_aug: torch.Tensor, state: Callable[[torch.Tensor], torch.Tensor],
-               gen: torch.Generator | None = None) -> tuple[torch.Tensor, ...]:
-        """``n`` uniform transitions as ``(s, a, r, s', terminal, discount)``; ``v_aug (n,)`` km/h shifts each
-        one's speeds, ``state(window)`` makes the network input (``Policy.state``)."""
+               gen: torch.Generator | None = None, aug_mode: str = "shift") -> tuple[torch.Tensor, ...]:
+        """``n`` uniform transitions as ``(s, a, r, s', terminal, discount)``; ``v_aug (n,)`` km/h moves each
+        one's speeds (``augment.py``, ``aug_mode``), ``state(window)`` makes the network input (``Policy.state``)."""
         idx = torch.randint(len(self), (n,), generator=gen, device=self.device)
-        s = state(augment(self.windows(idx), v_aug))
-        s2 = state(augment(self.windows(idx, self.k[idx]), v_aug))
+        s = state(augment(self.windows(idx), v_aug, aug_mode))
+        s2 = state(augment(self.windows(idx, self.k[idx]), v_aug, aug_mode))
         return s, self.a[idx], self.r[idx], s2, self.terminal[idx], self.discount[idx]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from pipeline.contract import KMH_PER_MS, OBS_CHANNELS, REWARD_BETAS, SLIP_BAND, WHEEL_SPEED_CHANNELS
+from pipeline.contract import DT_CONTROL, KMH_PER_MS, OBS_CHANNELS, REWARD_BETAS, SLIP_BAND, WHEEL_SPEED_CHANNELS
 
 I_V, I_YAW, I_STEER = (OBS_CHANNELS.index(c) for c in ("v", "yaw_rate", "steer"))
 I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
@@ -18,6 +18,34 @@ def slip(obs: torch.Tensor, v_eps_kmh: float = 1.0) -> torch.Tensor:
     return torch.where(moving, 1.0 - obs[..., I_W] / torch.where(moving, v, torch.ones_like(v)), torch.zeros_like(v))
 
 
+def yaw_error(obs: torch.Tensor, steering_ratio: float, wheelbase_m: float) -> torch.Tensor:
+    """Measured minus kinematically expected yaw rate (rad/s) of observations ``(B, 18)``."""
+    yaw_exp = (obs[:, I_V] / KMH_PER_MS) * torch.tan(obs[:, I_STEER] / steering_ratio) / wheelbase_m
+    return obs[:, I_YAW] - yaw_exp
+
+
+class Heading:
+    """The default profile's heading term beside the contract's reward (data contract, "Reward"; the paper's
+    reward is logged beside it): ``-weight * |psi|`` per step, ``psi`` (rad) the heading error integrated from
+    the episode's start, ``sum (yaw_rate - yaw_rate_exp) * dt`` — the braking deviation the evaluation gates on.
+    The contract's yaw-rate term alone prices a 1.5 deg drift far below one metre of stopping distance
+    (``bench/RESULTS.md``), so an optimiser of it spins the car on split friction."""
+
+    def __init__(self, n: int, weight: float, steering_ratio: float, wheelbase_m: float, device: str = "cpu",
+                 dt: float = DT_CONTROL) -> None:
+        self.psi = torch.zeros(n, device=device)
+        self.weight, self.steering_ratio, self.wheelbase_m, self.dt = weight, steering_ratio, wheelbase_m, dt
+
+    def step(self, obs_next: torch.Tensor) -> torch.Tensor:
+        """Advance by one step with the observations after it ``(B, 18)``; the term ``(B,)`` (<= 0)."""
+        self.psi = self.psi + yaw_error(obs_next, self.steering_ratio, self.wheelbase_m) * self.dt
+        return -self.weight * self.psi.abs()
+
+    def reset(self, idx: torch.Tensor) -> None:
+        """Episodes ``idx`` start again (heading error 0)."""
+        self.psi[idx] = 0.0
+
+
 def reward_terms(obs_next: torch.Tensor, steering_ratio: float, wheelbase_m: float,
                  betas: tuple[float, float, float] = REWARD_BETAS, v_eps_kmh: float = 1.0) -> dict[str, torch.Tensor]:
     """Speed, yaw and slip-band terms and their sum for next observations ``(B, 18)`` (contract units)."""
@@ -26,7 +54,7 @@ def reward_terms(obs_next: torch.Tensor, steering_ratio: float, wheelbase_m: flo
     eta = slip(obs_next, v_eps_kmh)
     lo, hi = SLIP_BAND
     outside = ((eta < lo) | (eta > hi)).sum(-1).float()
-    yaw_exp = (v / KMH_PER_MS) * torch.tan(obs_next[:, I_STEER] / steering_ratio) / wheelbase_m
-    terms = {"speed": -b1 * v, "yaw": -b2 * (obs_next[:, I_YAW] - yaw_exp).abs(), "slip": -b3 * outside}
+    yaw_err = yaw_error(obs_next, steering_ratio, wheelbase_m)
+    terms = {"speed": -b1 * v, "yaw": -b2 * yaw_err.abs(), "slip": -b3 * outside}
     terms["total"] = terms["speed"] + terms["yaw"] + terms["slip"]
     return terms

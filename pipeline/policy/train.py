@@ -22,10 +22,10 @@ from pipeline.dynamics.env import ModelEnv
 from pipeline.policy.act import Policy
 from pipeline.policy.augment import augment
 from pipeline.policy.buffer import ReplayBuffer
-from pipeline.policy.features import state_dim
+from pipeline.policy.features import input_scales, state_dim
 from pipeline.policy.nstep import NStep
 from pipeline.policy.recorded import RecordedTransitions
-from pipeline.policy.reward import reward_terms
+from pipeline.policy.reward import Heading, reward_terms
 from pipeline.policy.sac import SAC, SACParams
 
 
@@ -44,6 +44,10 @@ class PolicyTrainParams:
     eval_every: int = 250
     n_step: int = 1  #: rewards summed per critic target (``nstep.py``)
     recorded_share: float = 0.0  #: share of every SAC batch drawn from the recorded braking steps (``recorded.py``)
+    decisions: str = "valve"  #: what a choice means: ``valve`` codes (paper) or ``slip`` targets (``decisions.py``)
+    aug_mode: str = "shift"  #: speed augmentation: ``shift`` (paper) or slip-preserving ``scale`` (``augment.py``)
+    input_scales: str = "data"  #: policy input normalisation: ``data`` (paper) or ``floored`` (``features.py``)
+    heading_weight: float = 0.0  #: per rad of heading error, added to the contract's reward (``reward.Heading``)
     seed: int = 0
 
 
@@ -65,7 +69,7 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     gen = torch.Generator(device=env.device).manual_seed(p.seed)
     h = env.h
     agent = SAC(state_dim(h), sp).to(env.device)
-    policy = Policy(agent.actor, norm["obs_mean"], norm["obs_std"], h)
+    policy = Policy(agent.actor, *input_scales(norm["obs_mean"], norm["obs_std"], p.input_scales), h, p.decisions)
     buf = ReplayBuffer(p.buffer, state_dim(h), env.device)
     nstep = NStep(p.n_step, sp.gamma)
 
@@ -75,30 +79,37 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     n_rec = round(p.recorded_share * sp.batch)
     if n_rec and recorded is None:
         raise ValueError("recorded_share > 0 needs the recorded episodes (train_policy(..., recorded=...))")
+    if n_rec and (p.decisions != "valve" or p.heading_weight):
+        raise ValueError("recorded_share > 0 needs decisions 'valve' and heading_weight 0: recorded valve codes are "
+                         "not slip choices, and the recorded returns hold the contract's reward only")
     steps = RecordedTransitions(recorded, h, steering_ratio, wheelbase_m, p.n_step, sp.gamma,
                                 device=env.device) if n_rec else None
 
     def batch() -> tuple[torch.Tensor, ...]:
         if steps is None:
             return buf.sample(sp.batch, gen)
-        rec = steps.sample(n_rec, v_aug(n_rec), policy.state, gen)
+        rec = steps.sample(n_rec, v_aug(n_rec), policy.state, gen, p.aug_mode)
         return tuple(torch.cat(parts) for parts in zip(buf.sample(sp.batch - n_rec, gen), rec, strict=True))
 
     window = env.reset()
     aug = v_aug(env.b)
+    heading = Heading(env.b, p.heading_weight, steering_ratio, wheelbase_m, env.device)
     ep_ret = torch.zeros(env.b, device=env.device)
-    ep_terms = {k: torch.zeros(env.b, device=env.device) for k in ("speed", "yaw", "slip")}
+    ep_terms = {k: torch.zeros(env.b, device=env.device) for k in ("speed", "yaw", "slip", "heading", "paper")}
     finished: list[dict[str, float]] = []
     records, window_stats = [], []
     for it in tqdm(range(p.iterations), desc="sac", unit="it", disable=not progress):
-        s = policy.state(augment(window, aug))
+        s = policy.state(augment(window, aug, p.aug_mode))
         if it < p.warmup_iterations:
             u = torch.randint(0, 4, (env.b, len(WHEELS)), generator=gen, device=env.device)
         else:
             u = agent.act(s, gen=gen)
-        window2, term, trunc = env.step(u)
+        window2, term, trunc = env.step(policy.codes(window, u))
         terms = reward_terms(window2[:, -1], steering_ratio, wheelbase_m)
-        s2 = policy.state(augment(window2, aug))
+        terms["paper"] = terms["total"]
+        terms["heading"] = heading.step(window2[:, -1])
+        terms["total"] = terms["paper"] + terms["heading"]
+        s2 = policy.state(augment(window2, aug, p.aug_mode))
         a = u[:, 0] + 4 * u[:, 1] + 16 * u[:, 2] + 64 * u[:, 3]
         if (done_steps := nstep.push(s, a, terms["total"], s2, term, trunc)) is not None:
             buf.add(*done_steps)
@@ -113,6 +124,7 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
             ep_ret[done] = 0.0
             for v in ep_terms.values():
                 v[done] = 0.0
+            heading.reset(done)
             window2 = env.reset(done)
             aug[done] = v_aug(len(done))
         window = window2

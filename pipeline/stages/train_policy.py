@@ -189,7 +189,8 @@ def checks_table(scores: dict[str, dict[str, float]]) -> str:
 
 
 def _frozen(policy: Policy) -> Policy:
-    return Policy(copy.deepcopy(policy.actor).cpu(), policy.obs_mean.cpu(), policy.obs_std.cpu(), policy.h)
+    return Policy(copy.deepcopy(policy.actor).cpu(), policy.obs_mean.cpu(), policy.obs_std.cpu(), policy.h,
+                  policy.decisions)
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:

@@ -114,3 +114,27 @@ def test_exports_compute_the_slip_features_of_the_torch_policy(tmp_path, policy,
     assert all(v["ok"] and v["code_agreement"] == 1.0 for v in m["verification"])
     norm = json.loads((tmp_path / "b" / "normalisation.json").read_text())
     assert len(norm["input"]["per_step"]) == PER_STEP and "1 - w_fl / v" in norm["input"]["per_step"][18]
+
+
+def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states):
+    """A policy whose choices are slip targets: the exports hold the inner loop (``policy/decisions.py``), so their
+    codes are the torch policy's valve codes, not its choice indices; the bundle and the saved policy say so."""
+    from pipeline.policy import checkpoint
+    from pipeline.policy.act import Policy
+    from pipeline.policy.features import state_dim
+    from pipeline.policy.nets import Actor
+
+    torch.manual_seed(1)
+    slip_pol = Policy(Actor(state_dim(policy.h), (16,)).eval(), policy.obs_mean, policy.obs_std, policy.h, "slip")
+    w = torch.as_tensor(states[:500])
+    codes = slip_pol.act(w)
+    with torch.no_grad():
+        choices = slip_pol.actor(slip_pol.state(w)).argmax(-1).numpy()
+    assert (codes != choices).any() and set(np.unique(codes)) > {0}
+    m = write_bundle(slip_pol, tmp_path / "b", states, DBC, SIGNALS, {})
+    assert m["decisions"]["kind"] == "slip" and all(v["ok"] for v in m["verification"])
+    for kind in ("onnx", "torchscript"):
+        assert np.array_equal(load_bundle(tmp_path / "b", kind)[1].act(states[:500]), codes)
+    checkpoint.save(slip_pol, tmp_path / "p", (16,))
+    back = checkpoint.load(tmp_path / "p")
+    assert back.decisions == "slip" and np.array_equal(back.act(w), codes)

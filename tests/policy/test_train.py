@@ -28,7 +28,9 @@ def model(episodes, norm):
     return m
 
 
-def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episodes):
+@pytest.mark.parametrize("design", [{}, {"decisions": "slip", "aug_mode": "scale", "input_scales": "floored",
+                                         "heading_weight": 5.0}])
+def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episodes, design):
     env = ModelEnv(model, episodes[0], 20, 8, h_max=30, braking_starts=True)
     seen = []
 
@@ -38,15 +40,18 @@ def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episode
 
     norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
     _, recs = train_policy(env, norm, 15.5, 2.68, PolicyTrainParams(envs=8, iterations=60, warmup_iterations=10,
-                                                                    h_max=30, eval_every=20, buffer=1024),
+                                                                    h_max=30, eval_every=20, buffer=1024, **design),
                            SACParams(hidden=(16,), batch=16), evaluate, progress=False)
     assert [r["iteration"] for r in recs] == [20, 40, 60]
     assert [r["sim.score"] for r in recs] == [1.0, 2.0, 3.0]
     assert all(c.shape == (2, 4) and ((c >= 0) & (c <= 3)).all() for c in seen)
     for r in recs:
         assert {"critic_loss", "actor_loss", "alpha", "entropy", "return", "length"} <= set(r)
-        assert r["return"] == pytest.approx(r["reward_speed"] + r["reward_yaw"] + r["reward_slip"], abs=1e-3)
+        # the paper's reward is logged beside the training reward; they differ by the heading term only
+        assert r["reward_paper"] == pytest.approx(r["reward_speed"] + r["reward_yaw"] + r["reward_slip"], abs=1e-3)
+        assert r["return"] == pytest.approx(r["reward_paper"] + r["reward_heading"], abs=1e-3)
         assert 1 <= r["length"] <= 30 and r["reward_speed"] < 0 and r["reward_slip"] <= 0
+        assert (r["reward_heading"] < 0) == bool(design)
 
 
 def test_best_tracker_keeps_frozen_copies_by_each_criterion():
@@ -117,7 +122,15 @@ def test_policy_params_are_validated_and_profiles_apply():
     assert cfg.sac.hidden == (256, 256) and cfg.sac.batch == 256 and cfg.output == "sim" and cfg.seeds
     paper = policy_config(apply_profile(base, "paper", ROOT))
     assert (paper.sac.gamma, paper.sac.tau, len(paper.seeds)) == (0.99, 0.005, 5)
-    for bad, msg in (({"flux": 1}, "flux"), ({"output": "best"}, "output"), ({"seeds": []}, "seed"),
+    # the default profile's policy design departs from the paper's (bench/RESULTS.md); the paper profile keeps it
+    t, pt = cfg.train, paper.train
+    assert (t.decisions, t.aug_mode, t.input_scales, t.heading_weight > 0) == ("slip", "scale", "floored", True)
+    assert (pt.decisions, pt.aug_mode, pt.input_scales, pt.heading_weight, pt.recorded_share) == \
+        ("valve", "shift", "data", 0.0, 0.0)
+    for bad, msg in (({"flux": 1}, "flux"), ({"decisions": "pedal"}, "decisions: 'pedal' is not one of"),
+                     ({"aug_mode": "add"}, "aug_mode"), ({"input_scales": "raw"}, "input_scales"),
+                     ({"recorded_share": 0.5}, "needs decisions: valve"), ({"output": "best"}, "output"),
+                     ({"seeds": []}, "seed"),
                      ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"), ({"n_step": 0}, "n_step >= 1"),
                      ({"recorded_share": 1.0}, "recorded_share"), ({"net": "graph"}, "net one of")):
         with pytest.raises(ValueError, match=msg):

@@ -1,0 +1,73 @@
+"""The ABS bar (policy-quality issues): what a braking policy must do against the production-style ``abs``.
+
+In distribution (the three 40 km/h straights) every run of the policy locks no wheel (the contract's
+definition), deviates at most ``max_deviation_deg``, and its mean distance per surface is at most
+``distance_ratio`` x ``abs``'s; out of distribution (the paper's seven scenarios) every run locks nothing and
+deviates at most ``max_deviation_deg``, and the mean distance is within ``distance_ratio`` x ``abs``'s in at least
+``ood_within`` scenarios. Computed from a suite's per-run metrics (``suites.run_suite``), so the same numbers
+feed the bench, the evaluation stage and the promotion gate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+Runs = Mapping[str, Mapping[str, Sequence[Mapping[str, float]]]]  #: scenario -> controller -> per-run metrics
+
+
+@dataclass(frozen=True)
+class Bar:
+    max_deviation_deg: float = 1.5
+    distance_ratio: float = 1.05
+    ood_within: int = 5  #: of the out-of-distribution scenarios, how many must be within the distance ratio
+
+    def rows(self, runs: Runs, policy: str = "policy", ref: str = "abs") -> list[dict]:
+        """Per scenario: the policy's and the reference's mean distance (m), their ratio, the policy's worst
+        deviation (deg) and lock-up count, and whether each part of the bar holds."""
+        out = []
+        for sc, by in runs.items():
+            d = float(np.mean([m["distance_m"] for m in by[policy]]))
+            d_ref = float(np.mean([m["distance_m"] for m in by[ref]]))
+            dev = max(m["deviation_deg"] for m in by[policy])
+            locks = sum(bool(m["lockup"]) for m in by[policy])
+            out.append({"scenario": sc, "distance_m": d, "ref_distance_m": d_ref, "ratio": d / d_ref,
+                        "deviation_max_deg": dev, "lockups": locks, "runs": len(by[policy]),
+                        "within": d <= self.distance_ratio * d_ref,
+                        "safe": locks == 0 and dev <= self.max_deviation_deg})
+        return out
+
+    def verdict(self, in_dist: Runs, ood: Runs | None = None, policy: str = "policy", ref: str = "abs") -> dict:
+        """``{"in_distribution": bool, "out_of_distribution": bool | None, "met": bool, "stretch": bool}``:
+        stretch = shorter than ``ref`` on every in-distribution surface (and safe)."""
+        rin = self.rows(in_dist, policy, ref)
+        ok_in = all(r["within"] and r["safe"] for r in rin)
+        ok_ood = None
+        if ood is not None:
+            rood = self.rows(ood, policy, ref)
+            ok_ood = all(r["safe"] for r in rood) and sum(r["within"] for r in rood) >= self.ood_within
+        return {"in_distribution": ok_in, "out_of_distribution": ok_ood, "met": ok_in and ok_ood is not False,
+                "stretch": ok_in and all(r["distance_m"] < r["ref_distance_m"] for r in rin)}
+
+
+def markdown(runs: Runs, controllers: Sequence[str], bar: Bar = Bar(), policy: str = "policy",
+             ref: str = "abs") -> str:
+    """One table: per scenario, each controller's mean distance (m), worst deviation (deg) and lock-ups, and
+    whether ``policy`` meets the bar there."""
+    rows = {r["scenario"]: r for r in bar.rows(runs, policy, ref)}
+    head = "| scenario | " + " | ".join(controllers) + f" | {policy} / {ref} | bar |"
+    lines = [head, "|---|" + "---|" * (len(controllers) + 2)]
+    for sc, by in runs.items():
+        cells = []
+        for c in controllers:
+            ms = by[c]
+            d = [m["distance_m"] for m in ms]
+            se = np.std(d, ddof=1) / np.sqrt(len(d)) if len(d) > 1 else 0.0
+            cells.append(f"{np.mean(d):.2f} ± {se:.2f} m, {max(m['deviation_deg'] for m in ms):.1f}°, "
+                         f"lock {sum(bool(m['lockup']) for m in ms)}/{len(ms)}")
+        r = rows[sc]
+        ok = ("within" if r["within"] else "longer") + (", safe" if r["safe"] else ", UNSAFE")
+        lines.append(f"| {sc} | " + " | ".join(cells) + f" | {r['ratio']:.3f} | {ok} |")
+    return "\n".join(lines)

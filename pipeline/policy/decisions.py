@@ -1,0 +1,86 @@
+"""What one decision of the policy means: valve codes directly (the paper), or a per-wheel slip target that a
+small inner loop turns into valve codes every 20 ms cycle (the default profile).
+
+``valve`` (paper): the policy's four choices per wheel *are* the contract's valve codes.
+
+``slip`` (default): the four choices per wheel are ``SLIP_CHOICES``: three slip targets and "select-low"
+(the wheel's pressure capped at the other wheel of its axle). The inner loop is a pure function of the h-step
+window (no state of its own), so the training loop, the simulator adapter, the learned model and the deployment
+exports (TorchScript, ONNX) all compute the same codes from the same window. Per wheel, with the slip
+``eta = 1 - w / v`` of the newest sample and its one-step extrapolation ``ahead = eta + (eta - eta_prev)``:
+
+- ``ahead > target + BAND_HIGH`` → decrease (2); ``ahead > target - BAND_LOW`` → hold (0); else increase (1);
+- before the wheel has been in control (no slip above ``target + BAND_HIGH`` and no pressure decrease anywhere
+  in the window) and while ``ahead < min(FAST_SLIP, target / 2)``: no control (3), the driver's fast build-up
+  (code 3 after a dump would re-apply the master pressure in one cycle and relock the wheel: measured in
+  ``bench/RESULTS.md``);
+- select-low: the wheel tracks the middle target, but holds when its pressure is above the other wheel's on the
+  same axle and decreases when more than ``SELECT_LOW_MARGIN_MPA`` above it (what keeps a split-friction stop
+  straight: the yaw moment comes from the front pressure difference).
+
+Why (``bench/RESULTS.md``, "What one decision means"): with valve codes a locked wheel needs ~4–10 consecutive
+``decrease`` decisions before anything improves, which one-step SAC never learns; with slip targets every choice
+brakes without locking and the choices differ in what the policy is there for (how hard to brake, how straight).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, Valve
+from pipeline.policy.reward import slip
+
+KINDS = ("valve", "slip")
+SLIP_TARGETS = (0.06, 0.10, 0.14)  #: slip targets of choices 1, 2, 3 (dimensionless)
+SELECT_LOW = 0  #: the choice that caps the wheel's pressure at the other wheel of its axle
+SELECT_LOW_TARGET = 0.10  #: slip target the select-low wheel tracks otherwise
+SELECT_LOW_MARGIN_MPA = 0.5  #: pressure above the axle partner (MPa) from which select-low decreases
+BAND_LOW, BAND_HIGH = 0.02, 0.05  #: hold band below / decrease threshold above the target (slip)
+FAST_SLIP = 0.05  #: below this slip (and half the target) an uncontrolled wheel follows the driver (code 3)
+I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
+PARTNER = [1, 0, 3, 2]  #: the other wheel of the same axle (fl-fr, rl-rr)
+TARGETS = torch.tensor((SELECT_LOW_TARGET, *SLIP_TARGETS))  #: slip target per choice
+
+
+def check_kind(kind: str) -> str:
+    """``kind`` if known, else a one-line error naming the known ones."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown decision kind {kind!r}; known: {', '.join(KINDS)}")
+    return kind
+
+
+def slip_codes(window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
+    """Valve codes ``(B, 4)`` (int64) from windows ``(B, h, 18)`` (contract units) and choices ``(B, 4)`` in 0..3."""
+    eta = slip(window)  # (B, h, 4)
+    ahead = 2.0 * eta[:, -1] - eta[:, -2]
+    p = window[..., I_P]  # (B, h, 4)
+    target = TARGETS.to(window)[choice]
+    in_control = (eta > (target + BAND_HIGH)[:, None]).any(1) | (p[:, 1:] < p[:, :-1] - 0.05).any(1)
+    codes = torch.full_like(choice, int(Valve.INCREASE))
+    codes = torch.where(ahead > target - BAND_LOW, torch.full_like(codes, int(Valve.HOLD)), codes)
+    codes = torch.where(ahead > target + BAND_HIGH, torch.full_like(codes, int(Valve.DECREASE)), codes)
+    fast = ~in_control & (ahead < torch.clamp(target / 2, max=FAST_SLIP))
+    codes = torch.where(fast, torch.full_like(codes, int(Valve.NO_CONTROL)), codes)
+    excess = p[:, -1] - p[:, -1, PARTNER]
+    hold = torch.where(codes == int(Valve.DECREASE), codes, torch.full_like(codes, int(Valve.HOLD)))
+    capped = torch.where(excess > SELECT_LOW_MARGIN_MPA, torch.full_like(codes, int(Valve.DECREASE)),
+                         torch.where(excess > 0, hold, codes))
+    low = choice == SELECT_LOW
+    return torch.where(low, capped, codes)
+
+
+def valve_codes(kind: str, window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
+    """The valve codes ``(B, 4)`` that choices ``(B, 4)`` mean under ``kind``, for windows ``(B, h, 18)``."""
+    if kind == "valve":
+        return choice
+    return slip_codes(window, choice)
+
+
+def describe(kind: str) -> dict:
+    """The decision meaning, for configs and the deployment bundle (so reimplementations can follow it)."""
+    if check_kind(kind) == "valve":
+        return {"kind": "valve", "choices": "valve codes 0 hold, 1 increase, 2 decrease, 3 no control"}
+    return {"kind": "slip", "choices": {"0": f"select-low (else slip target {SELECT_LOW_TARGET})",
+                                        **{str(i + 1): f"slip target {t}" for i, t in enumerate(SLIP_TARGETS)}},
+            "band_low": BAND_LOW, "band_high": BAND_HIGH, "fast_slip": FAST_SLIP,
+            "select_low_margin_mpa": SELECT_LOW_MARGIN_MPA, "doc": "pipeline/policy/decisions.py"}

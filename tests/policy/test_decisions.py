@@ -1,0 +1,107 @@
+"""What one decision means: valve codes (paper) or slip targets turned into valve codes by the window's inner
+loop (``pipeline/policy/decisions.py``), on hand-made windows and on the simulated car."""
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, Valve
+from pipeline.policy.decisions import SELECT_LOW, SELECT_LOW_MARGIN_MPA, check_kind, slip_codes, valve_codes
+from pipeline.sim.controllers import Controller, make_controller
+from pipeline.sim.runner import run_episodes
+from pipeline.sim.scenarios import IN_DISTRIBUTION, make_episode
+
+I_V = OBS_CHANNELS.index("v")
+I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
+I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
+MID = 2  #: slip target 0.10
+
+
+def _window(slips, pressures=(5.0, 5.0, 5.0, 5.0), v=30.0, h=4):
+    """A window whose last len(slips) steps have the given per-wheel slips (earlier steps repeat the first)."""
+    x = torch.zeros(1, h, len(OBS_CHANNELS))
+    x[..., I_V] = v
+    rows = [slips[0]] * (h - len(slips)) + list(slips)
+    for t, s in enumerate(rows):
+        x[0, t, I_W] = v * (1.0 - torch.tensor(s, dtype=torch.float32))
+    x[..., I_P] = torch.tensor(pressures, dtype=torch.float32)
+    return x
+
+
+def test_valve_decisions_are_the_codes_themselves():
+    choice = torch.tensor([[0, 1, 2, 3]])
+    assert torch.equal(valve_codes("valve", _window([(0.0,) * 4]), choice), choice)
+    with pytest.raises(ValueError, match="unknown decision kind 'codes'; known: valve, slip"):
+        check_kind("codes")
+
+
+def test_slip_target_decreases_a_slipping_wheel_holds_in_band_and_builds_below():
+    ch = torch.full((1, 4), MID)
+    locked = slip_codes(_window([(0.9, 0.12, 0.07, 0.0)]), ch)[0]
+    # fl far above 0.10 + band: dump; fr inside the band: hold; rl below: build (it has been in control: the
+    # window shows fl slipping, but each wheel judges its own history), rr at 0 never controlled: driver (code 3)
+    assert locked[0] == Valve.DECREASE and locked[1] == Valve.HOLD
+    assert locked[2] == Valve.INCREASE and locked[3] == Valve.NO_CONTROL
+
+
+def test_after_a_pressure_dump_the_wheel_is_rebuilt_slowly_not_by_the_driver():
+    """Code 3 after a dump would put the master pressure back in one cycle and relock (bench/RESULTS.md)."""
+    ch = torch.full((1, 4), MID)
+    w = _window([(0.0,) * 4])
+    w[0, -2, I_P] = 8.0  # the pressure fell from 8 to 5 MPa within the window: a dump
+    assert (slip_codes(w, ch)[0] == Valve.INCREASE).all()
+
+
+def test_the_slip_extrapolation_releases_before_the_threshold():
+    ch = torch.full((1, 4), MID)
+    rising = _window([(0.08,) * 4, (0.13,) * 4])  # 0.13 now, 0.18 next step: above 0.10 + 0.05
+    steady = _window([(0.13,) * 4, (0.13,) * 4])
+    assert (slip_codes(rising, ch)[0] == Valve.DECREASE).all()
+    assert (slip_codes(steady, ch)[0] == Valve.HOLD).all()
+
+
+def test_select_low_caps_a_wheel_at_its_axle_partners_pressure():
+    slips = [(0.09, 0.09, 0.09, 0.09)]
+    ch = torch.tensor([[SELECT_LOW, MID, MID, SELECT_LOW]])
+    w = _window(slips, pressures=(6.0, 5.8, 4.0, 4.0 + 2 * SELECT_LOW_MARGIN_MPA))
+    codes = slip_codes(w, ch)[0]
+    assert codes[0] == Valve.HOLD  # above fr by less than the margin: no more pressure, no release
+    assert codes[1] == Valve.HOLD  # fr tracks 0.10: 0.09 is inside its hold band
+    assert codes[3] == Valve.DECREASE  # rr more than the margin above rl
+    below = slip_codes(_window(slips, pressures=(5.0, 6.0, 4.0, 4.0)), ch)[0]
+    assert below[0] == Valve.HOLD == slip_codes(_window(slips, pressures=(5.0, 6.0, 4.0, 4.0)),
+                                                  torch.full((1, 4), MID))[0, 0]  # below its partner: as MID
+
+
+class _Constant(Controller):
+    """One slip choice for every wheel, every step, through the same window the policy sees."""
+
+    name = "constant_slip"
+
+    def __init__(self, choice: int, h: int = 20) -> None:
+        self.choice, self.h = choice, h
+
+    def reset(self, seeds):
+        super().reset(seeds)
+        self.window = None
+
+    def act(self, obs):
+        o = obs[:, None].astype(np.float32)
+        self.window = np.repeat(o, self.h, 1) if self.window is None else np.concatenate([self.window[:, 1:], o], 1)
+        ch = torch.full((len(obs), 4), self.choice)
+        return slip_codes(torch.from_numpy(self.window), ch).numpy()
+
+
+def test_a_constant_slip_target_never_locks_and_stops_like_the_production_abs():
+    """The inner loop alone, on the true dynamics: the 0.10 target on the three 40 km/h straights (2 seeds)
+    locks no wheel (the contract's definition) and stops within 5 % of ``abs`` on high and low friction; on split
+    friction it stops short and turns the car (the yaw control is the policy's to learn), select-low everywhere
+    keeps it straight."""
+    specs = [make_episode(n, 40.0, seed=s) for n in IN_DISTRIBUTION for s in (1, 2)]
+    runs = {name: run_episodes(specs, c).all_metrics() for name, c in
+            (("mid", _Constant(MID)), ("low", _Constant(SELECT_LOW)), ("abs", make_controller("abs")))}
+    dist = {k: [np.mean([m.distance_m for m in ms[i:i + 2]]) for i in (0, 2, 4)] for k, ms in runs.items()}
+    assert not any(m.lockup for m in runs["mid"] + runs["low"])
+    assert dist["mid"][0] <= 1.05 * dist["abs"][0] and dist["mid"][1] <= 1.05 * dist["abs"][1]
+    assert dist["mid"][2] < dist["abs"][2] and max(m.deviation_deg for m in runs["mid"][4:]) > 10.0
+    assert max(m.deviation_deg for m in runs["low"][4:]) < 1.5
