@@ -39,8 +39,8 @@ from pipeline.policy.check import SimCheck
 from pipeline.policy.sim_env import SimWindowEnv
 from pipeline.policy.train import train_policy
 
-KEYS = ("return", "reward_paper", "q", "entropy", "sim.distance_high", "sim.distance_low", "sim.distance_split",
-        "sim.deviation_max", "sim.lockup_share", "sim.return", "sim.score")
+KEYS = ("return", "reward_paper", "q", "entropy", "sim.objective", "sim.distance_high", "sim.distance_low",
+        "sim.distance_split", "sim.deviation_max", "sim.lockup_share", "sim.return", "sim.score")
 
 
 def main() -> None:
@@ -68,7 +68,7 @@ def main() -> None:
     seed = cfg.seeds[0] if a.seed is None else a.seed
     tp = dataclasses.replace(cfg.train, iterations=a.iterations, eval_every=a.eval_every, seed=seed)
     sp = cfg.sac
-    check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds)
+    check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds, heading_weight=cfg.train.heading_weight)
     envs = {"model": lambda: ModelEnv(model, train, h, tp.envs, tp.h_max, seed=tp.seed, braking_starts=True),
             "simulator": lambda: SimWindowEnv(tp.envs, h, tp.h_max, seed=tp.seed)}
     final = {}
@@ -82,10 +82,13 @@ def main() -> None:
         best: dict = {"score": math.inf}
 
         def keep(iteration: int, rec: dict[str, float], policy: Policy, best: dict = best) -> None:
+            print(f"# window {iteration}: " + ", ".join(f"{k} {rec.get(k, float('nan')):.3g}" for k in KEYS),
+                  flush=True)
             if rec["sim.score"] < best["score"]:
                 best.update(score=rec["sim.score"], iteration=iteration,
                             policy=Policy(copy.deepcopy(policy.actor), policy.obs_mean, policy.obs_std, policy.h,
-                                          policy.decisions))
+                                          policy.decisions, policy.heading, policy.steering_ratio,
+                                          policy.wheelbase_m))
 
         t0 = time.time()
         _, recs = train_policy(make_env(), norm, cfg.steering_ratio, cfg.wheelbase_m, p, sp, check.policy,

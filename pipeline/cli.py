@@ -215,7 +215,14 @@ def _cmd_simulate(a: argparse.Namespace) -> int:
     from pipeline.sim.scenarios import make_episode
 
     spec = make_episode(a.scenario, a.speed, TRACKS[a.track], seed=a.seed)
-    trace = run_episodes([spec], make_controller(a.controller))
+    if a.policy:
+        from pipeline.policy import checkpoint
+        from pipeline.policy.act import PolicyController
+
+        controller, a.controller = PolicyController(checkpoint.load(a.policy)), f"policy {a.policy}"
+    else:
+        controller = make_controller(a.controller)
+    trace = run_episodes([spec], controller)
     m = trace.metrics(0).as_dict()
     m["ideal_distance_m"] = spec.ideal_distance_m()
     if a.log:
@@ -427,6 +434,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenario", required=True, choices=sorted(CATALOGUE), help="catalogue scenario")
     s.add_argument("--speed", type=float, default=None, help="braking speed km/h (default: the paper's OOD speed)")
     s.add_argument("--controller", default="abs", choices=sorted(CONTROLLERS), help="(default: %(default)s)")
+    s.add_argument("--policy", type=Path, help="brake with this policy folder (policy.pt + config.json: data/policy, "
+                   "or bench/sac_reference.py --out DIR's DIR/policy) instead of --controller")
     s.add_argument("--track", default="test_track", choices=sorted(TRACKS), help="surfaces (default: %(default)s)")
     s.add_argument("--seed", type=int, default=0, help="sensor-noise and random-controller seed")
     s.add_argument("--log", type=Path, help="also write the run as a CAN log (.blf/.asc/.log/.trc/.csv)")

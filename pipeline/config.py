@@ -209,6 +209,8 @@ def policy_config(params: dict) -> PolicyConfig:
                               ("input_scales", t.input_scales, SCALES)):
         if value not in known:
             raise ValueError(f"params policy.{key}: {value!r} is not one of {', '.join(known)}")
+    if t.heading_input and cfg.sac.net != "joint":
+        raise ValueError("params policy.heading_input needs net: joint (the wheel network's views are per step)")
     if t.recorded_share and (t.decisions != "valve" or t.heading_weight):
         raise ValueError("params policy.recorded_share > 0 needs decisions: valve and heading_weight: 0 (recorded "
                          "valve codes are not slip choices; recorded returns hold the contract's reward only)")

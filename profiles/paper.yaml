@@ -21,3 +21,4 @@ policy:
   aug_mode: shift       # v_aug added to v and w
   input_scales: data    # the training data's mean/std
   heading_weight: 0.0   # the contract's reward only
+  heading_input: false  # the paper's state: the h-step window

@@ -47,41 +47,59 @@ class PolicyGraph(nn.Module):
     def __init__(self, policy: Policy) -> None:
         super().__init__()
         self.policy = Policy(policy.actor, policy.obs_mean.detach().clone().float(),
-                             policy.obs_std.detach().clone().float(), policy.h, policy.decisions)
+                             policy.obs_std.detach().clone().float(), policy.h, policy.decisions, policy.heading,
+                             policy.steering_ratio, policy.wheelbase_m)
         self.actor = policy.actor
         self.register_buffer("mean", self.policy.obs_mean)
         self.register_buffer("std", self.policy.obs_std)
 
-    def forward(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        logits = self.policy.code_scores(window)
+    def forward(self, window: torch.Tensor, heading: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        logits = self.policy.code_scores(window, heading)
         return logits, logits.argmax(-1)
+
+
+def _example(policy: Policy) -> tuple[torch.Tensor, ...]:
+    """Example inputs: the window, and for a heading policy the heading error (B,) rad."""
+    window = torch.zeros(2, policy.h, len(OBS_CHANNELS))
+    return (window, torch.zeros(2)) if policy.heading else (window,)
 
 
 def export_torchscript(policy: Policy, path: Path) -> None:
     graph = PolicyGraph(policy).eval()
     with torch.no_grad():
-        torch.jit.save(torch.jit.trace(graph, torch.zeros(2, policy.h, len(OBS_CHANNELS))), str(path))
+        torch.jit.save(torch.jit.trace(graph, _example(policy)), str(path))
 
 
 def export_onnx(policy: Policy, path: Path) -> None:
     graph = PolicyGraph(policy).eval()
+    names = ["window", "heading"][:len(_example(policy))]
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")
-        torch.onnx.export(graph, (torch.zeros(2, policy.h, len(OBS_CHANNELS)),), str(path), dynamo=False,
-                          input_names=["window"], output_names=["logits", "codes"], opset_version=OPSET,
-                          dynamic_axes={"window": {0: "batch"}, "logits": {0: "batch"}, "codes": {0: "batch"}})
+        torch.onnx.export(graph, _example(policy), str(path), dynamo=False,
+                          input_names=names, output_names=["logits", "codes"], opset_version=OPSET,
+                          dynamic_axes={**{n: {0: "batch"} for n in names}, "logits": {0: "batch"},
+                                        "codes": {0: "batch"}})
 
 
 class Runtime:
-    """A loaded export: ``logits(window)`` and ``act(window)`` on numpy arrays ``(B, h, 18)`` float32."""
+    """A loaded export: ``logits(window[, heading])`` and ``act(...)`` on numpy arrays ``(B, h, 18)`` float32 (and
+    the heading error ``(B,)`` rad for a heading policy: ``takes_heading``)."""
 
     kind: str
+    takes_heading: bool = False
 
-    def logits(self, window: np.ndarray) -> np.ndarray:
+    def logits(self, window: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
         raise NotImplementedError
 
-    def act(self, window: np.ndarray) -> np.ndarray:
-        return self.logits(window).argmax(-1).astype(np.int64)
+    def _inputs(self, window: np.ndarray, heading: np.ndarray | None) -> list[np.ndarray]:
+        window = np.ascontiguousarray(window, dtype=np.float32)
+        if not self.takes_heading:
+            return [window]
+        return [window, np.zeros(len(window), np.float32) if heading is None
+                else np.ascontiguousarray(heading, dtype=np.float32)]
+
+    def act(self, window: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
+        return self.logits(window, heading).argmax(-1).astype(np.int64)
 
 
 class TorchScriptRuntime(Runtime):
@@ -90,10 +108,11 @@ class TorchScriptRuntime(Runtime):
     def __init__(self, path: Path, threads: int = 1) -> None:
         torch.set_num_threads(threads)
         self.module = torch.jit.load(str(path)).eval()
+        self.takes_heading = len(list(self.module.graph.inputs())) == 3  # self, window, heading
 
     @torch.no_grad()
-    def logits(self, window: np.ndarray) -> np.ndarray:
-        return self.module(torch.from_numpy(np.ascontiguousarray(window, dtype=np.float32)))[0].numpy()
+    def logits(self, window: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
+        return self.module(*(torch.from_numpy(x) for x in self._inputs(window, heading)))[0].numpy()
 
 
 class OnnxRuntime(Runtime):
@@ -105,9 +124,11 @@ class OnnxRuntime(Runtime):
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = opts.inter_op_num_threads = threads
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        self.takes_heading = [i.name for i in self.session.get_inputs()] == ["window", "heading"]
 
-    def logits(self, window: np.ndarray) -> np.ndarray:
-        return self.session.run(["logits"], {"window": np.ascontiguousarray(window, dtype=np.float32)})[0]
+    def logits(self, window: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
+        feed = dict(zip(("window", "heading"), self._inputs(window, heading), strict=False))
+        return self.session.run(["logits"], feed)[0]
 
 
 RUNTIMES = {"onnx": (OnnxRuntime, ONNX), "torchscript": (TorchScriptRuntime, TORCHSCRIPT)}
@@ -129,10 +150,13 @@ class Verification:
 
 
 def verify(policy: Policy, runtime: Runtime, states: np.ndarray) -> Verification:
-    """Codes and logits of ``runtime`` vs the torch policy on ``states (N, h, 18)``."""
+    """Codes and logits of ``runtime`` vs the torch policy on ``states (N, h, 18)`` (a heading policy with heading
+    errors spread over +-3 deg, the same for both)."""
+    heading = np.linspace(-0.05, 0.05, len(states), dtype=np.float32) if policy.heading else None
     with torch.no_grad():
-        ref = policy.code_scores(torch.as_tensor(states, dtype=torch.float32)).numpy()
-    got = runtime.logits(states)
+        ref = policy.code_scores(torch.as_tensor(states, dtype=torch.float32),
+                                 None if heading is None else torch.from_numpy(heading)).numpy()
+    got = runtime.logits(states, heading)
     top2 = np.sort(ref, axis=-1)[..., -2:]
     tie = np.any(top2[..., 1] - top2[..., 0] <= LOGIT_TOLERANCE, axis=1)
     same = np.all(got.argmax(-1) == ref.argmax(-1), axis=1)
@@ -164,8 +188,11 @@ def write_bundle(policy: Policy, out: str | Path, states: np.ndarray, dbc: Path,
         manifest = {
             "format": FORMAT, "h": policy.h, "channels": list(OBS_CHANNELS), "wheels": list(WHEELS),
             "valve_codes": {v.name.lower(): int(v) for v in Valve}, "dt_control_s": 0.02,
-            "inputs": {"window": ["batch", policy.h, len(OBS_CHANNELS)]}, "outputs": {"logits": ["batch", 4, 4],
-                                                                                       "codes": ["batch", 4]},
+            "inputs": {"window": ["batch", policy.h, len(OBS_CHANNELS)],
+                       **({"heading": ["batch"], "heading_params": {"steering_ratio": policy.steering_ratio,
+                                                                    "wheelbase_m": policy.wheelbase_m}}
+                          if policy.heading else {})},
+            "outputs": {"logits": ["batch", 4, 4], "codes": ["batch", 4]},
             "decisions": describe(policy.decisions),  # slip: the graph holds the inner loop; logits are one-hot codes
             "dbc": dbc.name, "signal_map": signals.name,
             "parameters": int(sum(p.numel() for p in policy.actor.parameters())),

@@ -24,6 +24,7 @@ from pipeline.deploy.bundle import load_bundle
 from pipeline.deploy.frames import MODE_ACTIVE, MODE_FALLBACK, CommandEncoder, LiveDecoder
 from pipeline.deploy.watchdog import ACTIVE, Watchdog
 from pipeline.fileio import temp_path, write_json
+from pipeline.policy.act import HeadingIntegrator
 
 STALE_CYCLES = 2  #: a channel whose latest accepted frame is older than this many cycles (+ 5 ms) is stale
 SAFE_CODES = np.full(len(WHEELS), int(Valve.NO_CONTROL), dtype=np.int64)
@@ -45,6 +46,9 @@ class OnboardController:
         self.encoder = CommandEncoder(db, smap)
         self.watchdog = Watchdog(recover_cycles or self.h)
         self.window: np.ndarray | None = None
+        hp = self.manifest["inputs"].get("heading_params", {})
+        self.heading = HeadingIntegrator(hp.get("steering_ratio", 15.5), hp.get("wheelbase_m", 2.68))
+        self.psi: np.ndarray | None = None
         self.n = 0
         self.overrun = False
         self.latency: list[float] = []
@@ -87,11 +91,15 @@ class OnboardController:
             self.window = np.repeat(obs[None], self.h, axis=0)
         elif self.window is not None:
             self.window = np.concatenate([self.window[1:], obs[None]])
+        if self.window is not None and self.runtime.takes_heading and np.all(np.isfinite(obs)):
+            self.psi = self.heading.update(obs[None])  # the heading error since the first complete sample
         codes = SAFE_CODES
         if self.window is None:
             faults.append("no complete observation yet")
+        elif not np.all(np.isfinite(self.window)):
+            faults.append("window not finite")
         elif not faults:
-            logits = self.runtime.logits(self.window[None])
+            logits = self.runtime.logits(self.window[None], self.psi)
             codes = logits.argmax(-1)[0].astype(np.int64)
             if not np.all(np.isfinite(logits)) or codes.min() < 0 or codes.max() >= N_VALVE_CODES:
                 faults.append("policy output invalid")

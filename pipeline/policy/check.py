@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.contract import OBS_CHANNELS, WHEEL_SPEED_CHANNELS, reward_terms
+from pipeline.contract import DT_CONTROL, OBS_CHANNELS, WHEEL_SPEED_CHANNELS, expected_yaw_rate, reward_terms
 from pipeline.dynamics.env import BRAKING_N
 from pipeline.policy.act import Policy, PolicyController
 from pipeline.sim.controllers import Controller, make_controller
@@ -29,12 +29,13 @@ class SimCheck:
     speed_kmh: float = 40.0
     seeds: tuple[int, ...] = (1, 2)
     scenarios: tuple[str, ...] = IN_DISTRIBUTION
+    heading_weight: float = 0.0  #: the training reward's heading term (``reward.Heading``), for ``sim.objective``
 
     def run(self, controller: Controller) -> dict[str, float]:
         """``sim.distance_<surface>`` (m), ``sim.deviation_max`` (deg), ``sim.lockup_share``, ``sim.lock_time``
         (s, mean per episode), ``sim.return`` (the contract's reward summed from brake onset to standstill on the
-        measured 50 Hz observations, mean per episode: the number the model return estimates) and
-        ``sim.score``."""
+        measured 50 Hz observations, mean per episode: the number the model return estimates), ``sim.objective``
+        (the same with the training reward's heading term: what SAC maximises) and ``sim.score``."""
         specs = [make_episode(n, self.speed_kmh, seed=s) for n in self.scenarios for s in self.seeds]
         trace = run_episodes(specs, controller)
         ms = trace.all_metrics()
@@ -47,6 +48,8 @@ class SimCheck:
         out |= {"sim.deviation_max": dev, "sim.lockup_share": lock,
                 "sim.lock_time": float(np.mean([m.lock_time_s for m in ms])),
                 "sim.return": float(np.mean([episode_return(trace, i) for i in range(len(specs))])),
+                "sim.objective": float(np.mean([episode_return(trace, i, self.heading_weight)
+                                                for i in range(len(specs))])),
                 "sim.score": rel + lock + max(0.0, dev - 1.0)}
         return out
 
@@ -75,8 +78,9 @@ def target(scores: dict[str, dict[str, float]], policy: str = "policy",
     return out
 
 
-def episode_return(trace: Trace, i: int) -> float:
-    """The contract's reward of episode ``i`` summed over the 50 Hz steps from brake onset until standstill."""
+def episode_return(trace: Trace, i: int, heading_weight: float = 0.0) -> float:
+    """The contract's reward of episode ``i`` summed over the 50 Hz steps from brake onset until standstill, plus
+    ``-heading_weight * |psi|`` per step (``psi`` the heading error integrated from the brake onset, rad)."""
     car = trace.sim_config.car
     obs = trace.frames[i, :trace.n_frames[i]:2]  # 100 Hz frames -> the 50 Hz control grid
     col = {c: obs[:, OBS_CHANNELS.index(c)] for c in ("v", "yaw_rate", "steer", "f_brake")}
@@ -87,4 +91,6 @@ def episode_return(trace: Trace, i: int) -> float:
     w = np.stack([obs[nxt, OBS_CHANNELS.index(c)] for c in WHEEL_SPEED_CHANNELS], axis=1)
     r = reward_terms(col["v"][nxt], col["yaw_rate"][nxt], col["steer"][nxt], w, car.steering_ratio,
                      car.wheelbase_m)
-    return float(r["total"].sum())
+    yaw_err = col["yaw_rate"] - expected_yaw_rate(col["v"], col["steer"], car.steering_ratio, car.wheelbase_m)
+    psi = np.cumsum(yaw_err[nxt]) * DT_CONTROL  # after each step from the brake onset on (reward.Heading)
+    return float(r["total"].sum() - heading_weight * np.abs(psi).sum())

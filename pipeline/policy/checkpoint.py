@@ -28,7 +28,9 @@ def save(policy: Policy, folder: str | Path, hidden: tuple[int, ...], extra: dic
     write_tensors(folder / WEIGHTS, state)
     write_json(folder / CONFIG, {"format": FORMAT, "channels": list(OBS_CHANNELS), "h": policy.h,
                                  "hidden": list(hidden), "net": policy.actor.kind,
-                                 "decisions": describe(policy.decisions), **(extra or {})})
+                                 "decisions": describe(policy.decisions), "heading_input": policy.heading,
+                                 "steering_ratio": policy.steering_ratio, "wheelbase_m": policy.wheelbase_m,
+                                 **(extra or {})})
     return folder
 
 
@@ -40,7 +42,8 @@ def load(folder: str | Path, device: str = "cpu") -> Policy:
     h = int(doc["h"])
     net = doc.get("net", "joint")  # configs written before the key existed hold joint networks
     try:
-        actor = Actor(state_dim(h), tuple(doc["hidden"]), net).to(device)
+        heading = bool(doc.get("heading_input", False))  # configs before the key: no heading input
+        actor = Actor(state_dim(h, heading), tuple(doc["hidden"]), net).to(device)
     except ValueError as exc:  # an unknown network kind
         raise ValueError(f"{folder}/{CONFIG}: {exc}") from None
     try:
@@ -50,7 +53,8 @@ def load(folder: str | Path, device: str = "cpu") -> Policy:
                          f"net={net}): {str(exc).splitlines()[0]}") from None
     kind = (doc.get("decisions") or {"kind": "valve"})["kind"]  # configs before the key: valve codes
     try:
-        return Policy(actor, state["obs_mean"], state["obs_std"], h, kind)
+        return Policy(actor, state["obs_mean"], state["obs_std"], h, kind, heading,
+                      float(doc.get("steering_ratio", 15.5)), float(doc.get("wheelbase_m", 2.68)))
     except ValueError as exc:
         raise ValueError(f"{folder}/{CONFIG}: {exc}") from None
 

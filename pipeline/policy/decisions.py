@@ -10,10 +10,11 @@ exports (TorchScript, ONNX) all compute the same codes from the same window. Per
 ``eta = 1 - w / v`` of the newest sample and its one-step extrapolation ``ahead = eta + (eta - eta_prev)``:
 
 - ``ahead > target + BAND_HIGH`` → decrease (2); ``ahead > target - BAND_LOW`` → hold (0); else increase (1);
-- before the wheel has been in control (no slip above ``target + BAND_HIGH`` and no pressure decrease anywhere
-  in the window) and while ``ahead < min(FAST_SLIP, target / 2)``: no control (3), the driver's fast build-up
-  (code 3 after a dump would re-apply the master pressure in one cycle and relock the wheel: measured in
-  ``bench/RESULTS.md``);
+- during the driver's initial build-up only — the window's oldest sample is not yet braking (pedal force below
+  ``ONSET_N``: the first 0.4 s of a stop), the wheel has not been in control (no slip above ``target +
+  BAND_HIGH`` and no pressure decrease in the window) and ``ahead < min(FAST_SLIP, target / 2)`` — no control
+  (3), the driver's fast build-up (code 3 after a dump would re-apply the master pressure in one cycle and relock
+  the wheel: measured in ``bench/RESULTS.md``);
 - select-low: the wheel tracks the middle target, but holds when its pressure is above the other wheel's on the
   same axle and decreases when more than ``SELECT_LOW_MARGIN_MPA`` above it (what keeps a split-friction stop
   straight: the yaw moment comes from the front pressure difference).
@@ -37,6 +38,8 @@ SELECT_LOW_TARGET = 0.10  #: slip target the select-low wheel tracks otherwise
 SELECT_LOW_MARGIN_MPA = 0.5  #: pressure above the axle partner (MPa) from which select-low decreases
 BAND_LOW, BAND_HIGH = 0.02, 0.05  #: hold band below / decrease threshold above the target (slip)
 FAST_SLIP = 0.05  #: below this slip (and half the target) an uncontrolled wheel follows the driver (code 3)
+ONSET_N = 30.0  #: pedal force of a brake application (N; the decode's ``brake_on_n``)
+I_FB = OBS_CHANNELS.index("f_brake")
 I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
 PARTNER = [1, 0, 3, 2]  #: the other wheel of the same axle (fl-fr, rl-rr)
 TARGETS = torch.tensor((SELECT_LOW_TARGET, *SLIP_TARGETS))  #: slip target per choice
@@ -59,7 +62,8 @@ def slip_codes(window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
     codes = torch.full_like(choice, int(Valve.INCREASE))
     codes = torch.where(ahead > target - BAND_LOW, torch.full_like(codes, int(Valve.HOLD)), codes)
     codes = torch.where(ahead > target + BAND_HIGH, torch.full_like(codes, int(Valve.DECREASE)), codes)
-    fast = ~in_control & (ahead < torch.clamp(target / 2, max=FAST_SLIP))
+    onset = (window[:, 0, I_FB] < ONSET_N)[:, None]  # the window still shows the pedal before the stop
+    fast = onset & ~in_control & (ahead < torch.clamp(target / 2, max=FAST_SLIP))
     codes = torch.where(fast, torch.full_like(codes, int(Valve.NO_CONTROL)), codes)
     excess = p[:, -1] - p[:, -1, PARTNER]
     hold = torch.where(codes == int(Valve.DECREASE), codes, torch.full_like(codes, int(Valve.HOLD)))

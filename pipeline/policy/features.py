@@ -44,15 +44,25 @@ def input_scales(mean: torch.Tensor, std: torch.Tensor, kind: str = "data") -> t
     return mean, torch.maximum(std, floor)
 
 
-def state_dim(h: int) -> int:
-    """Width of the network input for an ``h``-step window."""
-    return h * PER_STEP
+HEADING_SCALE_RAD = 0.01  #: heading error per input unit (rad; 0.57 deg)
+HEADING_CLIP = 20.0  #: input units kept either side (11.5 deg)
 
 
-def state_features(window: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
-    """``(B, h * 22)`` from ``window (B, h, 18)`` in contract units and the per-channel ``mean``/``std``."""
+def state_dim(h: int, heading: bool = False) -> int:
+    """Width of the network input for an ``h``-step window (and the heading error, when the policy takes it)."""
+    return h * PER_STEP + int(heading)
+
+
+def state_features(window: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,
+                   heading: torch.Tensor | None = None) -> torch.Tensor:
+    """``(B, h * 22)`` from ``window (B, h, 18)`` in contract units and the per-channel ``mean``/``std``; with
+    ``heading (B,)`` (rad: the heading error integrated since the episode began, ``reward.Heading``) one more
+    column, ``heading / HEADING_SCALE_RAD`` clipped to ``HEADING_CLIP`` — what a 0.4 s window cannot show."""
     scaled = slip(window, V_EPS_KMH).clamp(*SLIP_CLIP) * SLIP_SCALE
-    return torch.cat([(window - mean) / std, scaled], dim=-1).flatten(1)
+    x = torch.cat([(window - mean) / std, scaled], dim=-1).flatten(1)
+    if heading is None:
+        return x
+    return torch.cat([x, (heading / HEADING_SCALE_RAD).clamp(-HEADING_CLIP, HEADING_CLIP)[:, None].to(x)], dim=1)
 
 
 def input_layout() -> dict:
@@ -60,7 +70,10 @@ def input_layout() -> dict:
     return {"per_step": [f"({c} - mean) / std" for c in OBS_CHANNELS]
             + [f"clip(1 - {w} / v, {SLIP_CLIP[0]}, {SLIP_CLIP[1]}) * {SLIP_SCALE:g} (0 when v <= {V_EPS_KMH:g} km/h)"
                for w in WHEEL_SPEED_CHANNELS],
-            "order": "oldest step first, flattened step by step"}
+            "order": "oldest step first, flattened step by step",
+            "heading": f"policies with heading_input: one last input, clip(heading / {HEADING_SCALE_RAD:g} rad, "
+                       f"-{HEADING_CLIP:g}, {HEADING_CLIP:g}); heading = sum over the episode's samples of "
+                       "(yaw_rate - v/3.6 tan(steer / steering_ratio) / wheelbase) * 0.02 s"}
 
 
 def wheel_index() -> torch.Tensor:

@@ -6,7 +6,8 @@ import torch
 
 from pipeline.contract import DT_CONTROL, KMH_PER_MS, OBS_CHANNELS, REWARD_BETAS, SLIP_BAND, WHEEL_SPEED_CHANNELS
 
-I_V, I_YAW, I_STEER = (OBS_CHANNELS.index(c) for c in ("v", "yaw_rate", "steer"))
+I_V, I_YAW, I_STEER, I_FB = (OBS_CHANNELS.index(c) for c in ("v", "yaw_rate", "steer", "f_brake"))
+ONSET_N = 30.0  #: pedal force (N) from which the heading error is integrated (the decode's ``brake_on_n``)
 I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
 
 
@@ -26,8 +27,9 @@ def yaw_error(obs: torch.Tensor, steering_ratio: float, wheelbase_m: float) -> t
 
 class Heading:
     """The default profile's heading term beside the contract's reward (data contract, "Reward"; the paper's
-    reward is logged beside it): ``-weight * |psi|`` per step, ``psi`` (rad) the heading error integrated from
-    the episode's start, ``sum (yaw_rate - yaw_rate_exp) * dt`` — the braking deviation the evaluation gates on.
+    reward is logged beside it): ``-weight * |psi|`` per step, ``psi`` (rad) the heading error integrated while
+    the driver brakes, ``sum (yaw_rate - yaw_rate_exp) * dt`` (0 while the pedal force is below ``ONSET_N``) —
+    the braking deviation the evaluation gates on.
     The contract's yaw-rate term alone prices a 1.5 deg drift far below one metre of stopping distance
     (``bench/RESULTS.md``), so an optimiser of it spins the car on split friction."""
 
@@ -38,7 +40,9 @@ class Heading:
 
     def step(self, obs_next: torch.Tensor) -> torch.Tensor:
         """Advance by one step with the observations after it ``(B, 18)``; the term ``(B,)`` (<= 0)."""
-        self.psi = self.psi + yaw_error(obs_next, self.steering_ratio, self.wheelbase_m) * self.dt
+        braking = obs_next[:, I_FB] >= ONSET_N
+        psi = self.psi + yaw_error(obs_next, self.steering_ratio, self.wheelbase_m) * self.dt
+        self.psi = torch.where(braking, psi, torch.zeros_like(psi))
         return -self.weight * self.psi.abs()
 
     def reset(self, idx: torch.Tensor) -> None:

@@ -48,6 +48,7 @@ class PolicyTrainParams:
     aug_mode: str = "shift"  #: speed augmentation: ``shift`` (paper) or slip-preserving ``scale`` (``augment.py``)
     input_scales: str = "data"  #: policy input normalisation: ``data`` (paper) or ``floored`` (``features.py``)
     heading_weight: float = 0.0  #: per rad of heading error, added to the contract's reward (``reward.Heading``)
+    heading_input: bool = False  #: the policy also sees that heading error (``features.state_features``)
     seed: int = 0
 
 
@@ -68,9 +69,10 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     torch.manual_seed(p.seed)
     gen = torch.Generator(device=env.device).manual_seed(p.seed)
     h = env.h
-    agent = SAC(state_dim(h), sp).to(env.device)
-    policy = Policy(agent.actor, *input_scales(norm["obs_mean"], norm["obs_std"], p.input_scales), h, p.decisions)
-    buf = ReplayBuffer(p.buffer, state_dim(h), env.device)
+    agent = SAC(state_dim(h, p.heading_input), sp).to(env.device)
+    policy = Policy(agent.actor, *input_scales(norm["obs_mean"], norm["obs_std"], p.input_scales), h, p.decisions,
+                    p.heading_input, steering_ratio, wheelbase_m)
+    buf = ReplayBuffer(p.buffer, state_dim(h, p.heading_input), env.device)
     nstep = NStep(p.n_step, sp.gamma)
 
     def v_aug(n: int) -> torch.Tensor:
@@ -99,7 +101,7 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     finished: list[dict[str, float]] = []
     records, window_stats = [], []
     for it in tqdm(range(p.iterations), desc="sac", unit="it", disable=not progress):
-        s = policy.state(augment(window, aug, p.aug_mode))
+        s = policy.state(augment(window, aug, p.aug_mode), heading.psi)
         if it < p.warmup_iterations:
             u = torch.randint(0, 4, (env.b, len(WHEELS)), generator=gen, device=env.device)
         else:
@@ -109,7 +111,7 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
         terms["paper"] = terms["total"]
         terms["heading"] = heading.step(window2[:, -1])
         terms["total"] = terms["paper"] + terms["heading"]
-        s2 = policy.state(augment(window2, aug, p.aug_mode))
+        s2 = policy.state(augment(window2, aug, p.aug_mode), heading.psi)
         a = u[:, 0] + 4 * u[:, 1] + 16 * u[:, 2] + 64 * u[:, 3]
         if (done_steps := nstep.push(s, a, terms["total"], s2, term, trunc)) is not None:
             buf.add(*done_steps)

@@ -26,7 +26,6 @@ from pathlib import Path
 
 import mlflow
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from pipeline import tracking
@@ -45,7 +44,7 @@ from pipeline.evaluate.variants import PLATFORMS, ROBUSTNESS, on_platform, platf
 from pipeline.fileio import atomic_dir, atomic_path, write_json, write_text
 from pipeline.plots import braking_figure, suite_bars
 from pipeline.policy import checkpoint
-from pipeline.policy.act import Policy, PolicyController
+from pipeline.policy.act import Policy, PolicyController, rollout_act
 from pipeline.sim.controllers import make_controller
 from pipeline.stages.train_policy import REGISTERED_MODEL, REGISTRY_FILE
 
@@ -171,11 +170,11 @@ def _model_gap(dynamics: str | Path, policy: Policy, suites: dict[str, SuiteRun]
     model = dyn_checkpoint.load(dynamics, "cpu")
     if model.cfg.h != policy.h:
         raise ValueError(f"the policy stacks h={policy.h} observations, the dynamics model h={model.cfg.h}")
-    act = lambda w: torch.as_tensor(policy.act(w))  # noqa: E731
     out = {}
     for r in suites.values():
         for later in MODEL_GAP_STARTS:
-            rows = model_vs_sim(model, r.traces["policy"], act, model.cfg.h, after_onset_steps=later)
+            rows = model_vs_sim(model, r.traces["policy"], rollout_act(policy), model.cfg.h,
+                                after_onset_steps=later)
             for sc in r.suite.scenarios:
                 reps = [rows[r.episode(sc, k)] for k in range(r.repetitions)]
                 out[f"{r.suite.name}/{sc}/onset_{round(later * DT_CONTROL * 1000)}ms"] = {

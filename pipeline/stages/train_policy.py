@@ -18,7 +18,6 @@ import dataclasses
 import json
 import math
 import warnings
-from collections.abc import Callable
 from pathlib import Path
 
 import mlflow
@@ -33,7 +32,7 @@ from pipeline.dynamics.data import load_split
 from pipeline.dynamics.env import ModelEnv
 from pipeline.fileio import atomic_dir, write_json
 from pipeline.policy import checkpoint
-from pipeline.policy.act import Policy
+from pipeline.policy.act import Policy, rollout_act
 from pipeline.policy.check import SimCheck, target
 from pipeline.policy.curves import CURVE_KEYS, plot_curves
 from pipeline.policy.model_check import controller_act, model_returns
@@ -61,7 +60,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     train_eps = load_split(decoded, "train")
     digest = dataset_digest(read_manifest(decoded))
     norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
-    check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds)
+    check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds, heading_weight=cfg.train.heading_weight)
     baselines = {name: check.baseline(name) for name in BASELINES}
     provenance = {"dataset_digest": digest, "dynamics_run_id": dyn_doc.get("mlflow_run_id", "unknown")}
     # the same starts for every window and seed; an env of its own, so that scoring leaves training's draws alone
@@ -71,7 +70,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     def evaluate(policy: Policy) -> dict[str, float]:
         """A window's checks of the current policy, deterministic: the simulated car, and the model from fixed
         starts (the training episodes' ``return`` mixes the exploring policies of several windows)."""
-        return check.policy(policy) | model_returns(window_env, _policy_act(policy), cfg.steering_ratio,
+        return check.policy(policy) | model_returns(window_env, rollout_act(policy), cfg.steering_ratio,
                                                     cfg.wheelbase_m)
 
     with tracking.stage_run("train_policy", {"policy": params.get("policy", {})},
@@ -161,13 +160,8 @@ class BestTracker:
 def _actors(policy: Policy) -> dict:
     """The baselines and ``policy`` as functions of the model's windows, for :func:`model_returns`."""
     acts = {name: controller_act(make_controller(name)) for name in BASELINES}
-    acts["policy"] = _policy_act(policy)
+    acts["policy"] = rollout_act(policy)
     return acts
-
-
-def _policy_act(policy: Policy) -> Callable[[torch.Tensor], torch.Tensor]:
-    """``policy`` as a function of the model's windows (on the model's device)."""
-    return lambda w: torch.as_tensor(policy.act(w.cpu()), device=w.device)
 
 
 def checks_table(scores: dict[str, dict[str, float]]) -> str:
@@ -190,7 +184,7 @@ def checks_table(scores: dict[str, dict[str, float]]) -> str:
 
 def _frozen(policy: Policy) -> Policy:
     return Policy(copy.deepcopy(policy.actor).cpu(), policy.obs_mean.cpu(), policy.obs_std.cpu(), policy.h,
-                  policy.decisions)
+                  policy.decisions, policy.heading, policy.steering_ratio, policy.wheelbase_m)
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:

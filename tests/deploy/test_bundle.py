@@ -74,7 +74,7 @@ class ShiftedRuntime:
     def __init__(self, policy, shift: float) -> None:
         self.policy, self.shift = policy, shift
 
-    def logits(self, states: np.ndarray) -> np.ndarray:
+    def logits(self, states: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
         with torch.no_grad():
             out = self.policy.actor(self.policy.state(torch.as_tensor(states, dtype=torch.float32))).numpy()
         out[..., 1] += self.shift
@@ -116,25 +116,33 @@ def test_exports_compute_the_slip_features_of_the_torch_policy(tmp_path, policy,
     assert len(norm["input"]["per_step"]) == PER_STEP and "1 - w_fl / v" in norm["input"]["per_step"][18]
 
 
-def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states):
+@pytest.mark.parametrize("heading", [False, True])
+def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states, heading):
     """A policy whose choices are slip targets: the exports hold the inner loop (``policy/decisions.py``), so their
-    codes are the torch policy's valve codes, not its choice indices; the bundle and the saved policy say so."""
+    codes are the torch policy's valve codes, not its choice indices; a heading policy's exports take the heading
+    error as a second input. The bundle and the saved policy say so."""
     from pipeline.policy import checkpoint
     from pipeline.policy.act import Policy
     from pipeline.policy.features import state_dim
     from pipeline.policy.nets import Actor
 
     torch.manual_seed(1)
-    slip_pol = Policy(Actor(state_dim(policy.h), (16,)).eval(), policy.obs_mean, policy.obs_std, policy.h, "slip")
+    slip_pol = Policy(Actor(state_dim(policy.h, heading), (16,)).eval(), policy.obs_mean, policy.obs_std, policy.h,
+                      "slip", heading)
     w = torch.as_tensor(states[:500])
-    codes = slip_pol.act(w)
+    psi = np.linspace(-0.2, 0.2, 500).astype(np.float32) if heading else None
+    codes = slip_pol.act(w, psi)
     with torch.no_grad():
-        choices = slip_pol.actor(slip_pol.state(w)).argmax(-1).numpy()
+        choices = slip_pol.actor(slip_pol.state(w, None if psi is None else torch.from_numpy(psi))).argmax(-1).numpy()
     assert (codes != choices).any() and set(np.unique(codes)) > {0}
+    if heading:  # the heading input matters to this actor: an export without it would disagree
+        assert (slip_pol.act(w) != codes).any()
     m = write_bundle(slip_pol, tmp_path / "b", states, DBC, SIGNALS, {})
     assert m["decisions"]["kind"] == "slip" and all(v["ok"] for v in m["verification"])
+    assert ("heading" in m["inputs"]) == heading
     for kind in ("onnx", "torchscript"):
-        assert np.array_equal(load_bundle(tmp_path / "b", kind)[1].act(states[:500]), codes)
+        rt = load_bundle(tmp_path / "b", kind)[1]
+        assert rt.takes_heading == heading and np.array_equal(rt.act(states[:500], psi), codes)
     checkpoint.save(slip_pol, tmp_path / "p", (16,))
     back = checkpoint.load(tmp_path / "p")
-    assert back.decisions == "slip" and np.array_equal(back.act(w), codes)
+    assert (back.decisions, back.heading) == ("slip", heading) and np.array_equal(back.act(w, psi), codes)

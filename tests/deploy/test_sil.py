@@ -87,8 +87,9 @@ class NanRuntime:
     """A runtime whose outputs are not numbers (a corrupted model): the controller must not send them."""
 
     kind = "nan"
+    takes_heading = False
 
-    def logits(self, window):
+    def logits(self, window, heading=None):
         return np.full((len(window), 4, 4), np.nan, dtype=np.float32)
 
 

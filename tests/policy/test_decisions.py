@@ -6,8 +6,9 @@ import pytest
 import torch
 
 from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, Valve
+from pipeline.policy.act import FixedChoices, PolicyController
 from pipeline.policy.decisions import SELECT_LOW, SELECT_LOW_MARGIN_MPA, check_kind, slip_codes, valve_codes
-from pipeline.sim.controllers import Controller, make_controller
+from pipeline.sim.controllers import make_controller
 from pipeline.sim.runner import run_episodes
 from pipeline.sim.scenarios import IN_DISTRIBUTION, make_episode
 
@@ -52,6 +53,17 @@ def test_after_a_pressure_dump_the_wheel_is_rebuilt_slowly_not_by_the_driver():
     assert (slip_codes(w, ch)[0] == Valve.INCREASE).all()
 
 
+def test_the_driver_builds_only_at_the_start_of_a_stop():
+    """Code 3 only while the window still shows the pedal before the stop: 0.4 s into braking a wheel below its
+    target is rebuilt by the inlet valve, however long ago its last dump left the window."""
+    ch = torch.full((1, 4), MID)
+    w = _window([(0.02,) * 4])
+    w[0, 1:, OBS_CHANNELS.index("f_brake")] = 500.0
+    assert (slip_codes(w, ch)[0] == Valve.NO_CONTROL).all()
+    w[0, 0, OBS_CHANNELS.index("f_brake")] = 500.0
+    assert (slip_codes(w, ch)[0] == Valve.INCREASE).all()
+
+
 def test_the_slip_extrapolation_releases_before_the_threshold():
     ch = torch.full((1, 4), MID)
     rising = _window([(0.08,) * 4, (0.13,) * 4])  # 0.13 now, 0.18 next step: above 0.10 + 0.05
@@ -73,25 +85,6 @@ def test_select_low_caps_a_wheel_at_its_axle_partners_pressure():
                                                   torch.full((1, 4), MID))[0, 0]  # below its partner: as MID
 
 
-class _Constant(Controller):
-    """One slip choice for every wheel, every step, through the same window the policy sees."""
-
-    name = "constant_slip"
-
-    def __init__(self, choice: int, h: int = 20) -> None:
-        self.choice, self.h = choice, h
-
-    def reset(self, seeds):
-        super().reset(seeds)
-        self.window = None
-
-    def act(self, obs):
-        o = obs[:, None].astype(np.float32)
-        self.window = np.repeat(o, self.h, 1) if self.window is None else np.concatenate([self.window[:, 1:], o], 1)
-        ch = torch.full((len(obs), 4), self.choice)
-        return slip_codes(torch.from_numpy(self.window), ch).numpy()
-
-
 def test_a_constant_slip_target_never_locks_and_stops_like_the_production_abs():
     """The inner loop alone, on the true dynamics: the 0.10 target on the three 40 km/h straights (2 seeds)
     locks no wheel (the contract's definition) and stops within 5 % of ``abs`` on high and low friction; on split
@@ -99,9 +92,34 @@ def test_a_constant_slip_target_never_locks_and_stops_like_the_production_abs():
     keeps it straight."""
     specs = [make_episode(n, 40.0, seed=s) for n in IN_DISTRIBUTION for s in (1, 2)]
     runs = {name: run_episodes(specs, c).all_metrics() for name, c in
-            (("mid", _Constant(MID)), ("low", _Constant(SELECT_LOW)), ("abs", make_controller("abs")))}
+            (("mid", PolicyController(FixedChoices((MID,) * 4))),
+             ("low", PolicyController(FixedChoices((SELECT_LOW,) * 4))), ("abs", make_controller("abs")))}
     dist = {k: [np.mean([m.distance_m for m in ms[i:i + 2]]) for i in (0, 2, 4)] for k, ms in runs.items()}
     assert not any(m.lockup for m in runs["mid"] + runs["low"])
     assert dist["mid"][0] <= 1.05 * dist["abs"][0] and dist["mid"][1] <= 1.05 * dist["abs"][1]
     assert dist["mid"][2] < dist["abs"][2] and max(m.deviation_deg for m in runs["mid"][4:]) > 10.0
     assert max(m.deviation_deg for m in runs["low"][4:]) < 1.5
+
+
+def test_the_heading_error_is_the_same_sum_in_training_on_the_car_and_in_the_check():
+    """``reward.Heading`` (training), ``act.HeadingIntegrator`` (the controller) and ``check.episode_return`` (the
+    car's objective) integrate the same heading error, from the brake onset."""
+    from pipeline.policy.act import HeadingIntegrator
+    from pipeline.policy.check import episode_return
+    from pipeline.policy.reward import Heading
+
+    spec = make_episode("split_friction_straight", 40.0, seed=3)
+    tr = run_episodes([spec], make_controller("rule"))
+    obs = tr.frames[0, :tr.n_frames[0]:2].astype(np.float32)
+    train, car = Heading(1, 1.0, 15.5, 2.68), HeadingIntegrator(15.5, 2.68)
+    car.update(obs[:1])
+    terms, psis = [], []
+    for o in obs[1:]:
+        terms.append(float(train.step(torch.from_numpy(o[None]))[0]))
+        psis.append(float(car.update(o[None])[0]))
+    assert np.allclose(-np.abs(psis), terms, atol=1e-5)
+    assert abs(psis[-1]) > np.radians(10)  # rule spins the car here
+    onset = int(np.argmax(obs[:, OBS_CHANNELS.index("f_brake")] > 30.0))
+    stop = int(np.flatnonzero((obs[:, I_V] < 1.0) & (np.arange(len(obs)) > onset))[0])
+    heading_sum = episode_return(tr, 0, 0.0) - episode_return(tr, 0, 1.0)
+    assert heading_sum == pytest.approx(-sum(terms[onset:stop]), rel=1e-3)

@@ -124,12 +124,14 @@ def test_policy_params_are_validated_and_profiles_apply():
     assert (paper.sac.gamma, paper.sac.tau, len(paper.seeds)) == (0.99, 0.005, 5)
     # the default profile's policy design departs from the paper's (bench/RESULTS.md); the paper profile keeps it
     t, pt = cfg.train, paper.train
-    assert (t.decisions, t.aug_mode, t.input_scales, t.heading_weight > 0) == ("slip", "scale", "floored", True)
-    assert (pt.decisions, pt.aug_mode, pt.input_scales, pt.heading_weight, pt.recorded_share) == \
-        ("valve", "shift", "data", 0.0, 0.0)
+    assert (t.decisions, t.aug_mode, t.input_scales, t.heading_weight > 0, t.heading_input) == \
+        ("slip", "scale", "floored", True, True)
+    assert (pt.decisions, pt.aug_mode, pt.input_scales, pt.heading_weight, pt.recorded_share, pt.heading_input) == \
+        ("valve", "shift", "data", 0.0, 0.0, False)
     for bad, msg in (({"flux": 1}, "flux"), ({"decisions": "pedal"}, "decisions: 'pedal' is not one of"),
                      ({"aug_mode": "add"}, "aug_mode"), ({"input_scales": "raw"}, "input_scales"),
                      ({"recorded_share": 0.5}, "needs decisions: valve"), ({"output": "best"}, "output"),
+                     ({"net": "wheel"}, "heading_input needs net: joint"),
                      ({"seeds": []}, "seed"),
                      ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"), ({"n_step": 0}, "n_step >= 1"),
                      ({"recorded_share": 1.0}, "recorded_share"), ({"net": "graph"}, "net one of")):
