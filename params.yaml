@@ -68,7 +68,8 @@ policy:
   decisions: slip              # a choice is a per-wheel slip target turned into valve codes (paper: valve codes)
   aug_mode: scale              # speed augmentation scales v and w together: slip-preserving (paper: shift)
   input_scales: floored        # policy input std floored at physical scales: curves stay a few units (paper: data)
-  heading_weight: 20.0         # reward: - w * |heading error| (rad) beside the contract's (paper: 0; logged apart)
+  heading_weight: 60.0         # reward: - w * max(0, |heading error| - tol) (rad) beside the contract's (paper: 0)
+  heading_tolerance_deg: 0.5   # the heading error that term leaves free
   heading_input: true          # the policy also sees that heading error, integrated since brake onset (paper: no)
   recorded_share: 0.0          # share of each SAC batch from the recorded braking steps (valve decisions only)
   warmup_iterations: 50        # uniform random valve codes first

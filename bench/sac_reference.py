@@ -68,7 +68,8 @@ def main() -> None:
     seed = cfg.seeds[0] if a.seed is None else a.seed
     tp = dataclasses.replace(cfg.train, iterations=a.iterations, eval_every=a.eval_every, seed=seed)
     sp = cfg.sac
-    check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds, heading_weight=cfg.train.heading_weight)
+    check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds, heading_weight=cfg.train.heading_weight,
+                     heading_tolerance_deg=cfg.train.heading_tolerance_deg)
     envs = {"model": lambda: ModelEnv(model, train, h, tp.envs, tp.h_max, seed=tp.seed, braking_starts=True),
             "simulator": lambda: SimWindowEnv(tp.envs, h, tp.h_max, seed=tp.seed)}
     final = {}

@@ -28,6 +28,26 @@ def test_simulate_prints_metrics_and_writes_a_log_and_a_plot(tmp_path, capsys):
     assert sheet["controller"] == "abs" and sheet["scenario"] == "low_adhesion_straight"
 
 
+def test_simulate_brakes_with_a_policy_folder(tmp_path, capsys):
+    """``--policy`` takes any policy folder (the stage's or ``bench/sac_reference.py --out``'s); an untrained
+    slip-decision policy already stops without locking a wheel (every choice is a slip target)."""
+    import torch
+
+    from pipeline.policy import checkpoint
+    from pipeline.policy.act import Policy
+    from pipeline.policy.features import input_scales, state_dim
+    from pipeline.policy.nets import Actor
+
+    torch.manual_seed(0)
+    pol = Policy(Actor(state_dim(20, True), (16,)), *input_scales(torch.zeros(18), torch.ones(18), "floored"), 20,
+                 "slip", True)
+    checkpoint.save(pol, tmp_path / "policy", (16,))
+    assert main(["simulate", "--scenario", "high_adhesion_straight", "--speed", "40", "--policy",
+                 str(tmp_path / "policy"), "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["stopped"] and not m["lockup"] and 5.0 < m["distance_m"] < 15.0
+
+
 def test_bad_input_exits_with_a_message(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["simulate", "--scenario", "moon"])

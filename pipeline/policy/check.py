@@ -8,6 +8,7 @@ costing as much as doubling the distance and every degree of deviation beyond 1 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,7 @@ class SimCheck:
     seeds: tuple[int, ...] = (1, 2)
     scenarios: tuple[str, ...] = IN_DISTRIBUTION
     heading_weight: float = 0.0  #: the training reward's heading term (``reward.Heading``), for ``sim.objective``
+    heading_tolerance_deg: float = 0.0
 
     def run(self, controller: Controller) -> dict[str, float]:
         """``sim.distance_<surface>`` (m), ``sim.deviation_max`` (deg), ``sim.lockup_share``, ``sim.lock_time``
@@ -48,7 +50,8 @@ class SimCheck:
         out |= {"sim.deviation_max": dev, "sim.lockup_share": lock,
                 "sim.lock_time": float(np.mean([m.lock_time_s for m in ms])),
                 "sim.return": float(np.mean([episode_return(trace, i) for i in range(len(specs))])),
-                "sim.objective": float(np.mean([episode_return(trace, i, self.heading_weight)
+                "sim.objective": float(np.mean([episode_return(trace, i, self.heading_weight,
+                                                               math.radians(self.heading_tolerance_deg))
                                                 for i in range(len(specs))])),
                 "sim.score": rel + lock + max(0.0, dev - 1.0)}
         return out
@@ -78,9 +81,10 @@ def target(scores: dict[str, dict[str, float]], policy: str = "policy",
     return out
 
 
-def episode_return(trace: Trace, i: int, heading_weight: float = 0.0) -> float:
+def episode_return(trace: Trace, i: int, heading_weight: float = 0.0, heading_tolerance_rad: float = 0.0) -> float:
     """The contract's reward of episode ``i`` summed over the 50 Hz steps from brake onset until standstill, plus
-    ``-heading_weight * |psi|`` per step (``psi`` the heading error integrated from the brake onset, rad)."""
+    ``-heading_weight * max(0, |psi| - tolerance)`` per step (``psi`` the heading error integrated from the brake
+    onset, rad: ``reward.Heading``)."""
     car = trace.sim_config.car
     obs = trace.frames[i, :trace.n_frames[i]:2]  # 100 Hz frames -> the 50 Hz control grid
     col = {c: obs[:, OBS_CHANNELS.index(c)] for c in ("v", "yaw_rate", "steer", "f_brake")}
@@ -93,4 +97,4 @@ def episode_return(trace: Trace, i: int, heading_weight: float = 0.0) -> float:
                      car.wheelbase_m)
     yaw_err = col["yaw_rate"] - expected_yaw_rate(col["v"], col["steer"], car.steering_ratio, car.wheelbase_m)
     psi = np.cumsum(yaw_err[nxt]) * DT_CONTROL  # after each step from the brake onset on (reward.Heading)
-    return float(r["total"].sum() - heading_weight * np.abs(psi).sum())
+    return float(r["total"].sum() - heading_weight * np.clip(np.abs(psi) - heading_tolerance_rad, 0.0, None).sum())

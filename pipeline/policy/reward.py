@@ -27,23 +27,28 @@ def yaw_error(obs: torch.Tensor, steering_ratio: float, wheelbase_m: float) -> t
 
 class Heading:
     """The default profile's heading term beside the contract's reward (data contract, "Reward"; the paper's
-    reward is logged beside it): ``-weight * |psi|`` per step, ``psi`` (rad) the heading error integrated while
+    reward is logged beside it): ``-weight * max(0, |psi| - tolerance)`` per step, ``psi`` (rad) the heading error
+    integrated while
     the driver brakes, ``sum (yaw_rate - yaw_rate_exp) * dt`` (0 while the pedal force is below ``ONSET_N``) —
     the braking deviation the evaluation gates on.
     The contract's yaw-rate term alone prices a 1.5 deg drift far below one metre of stopping distance
-    (``bench/RESULTS.md``), so an optimiser of it spins the car on split friction."""
+    (``bench/RESULTS.md``), so an optimiser of it spins the car on split friction; a linear heading cost small
+    enough not to cripple the stop still trades 3-4 deg for distance, so the term is a hinge: free within the
+    tolerance (room the split-friction stop uses), steep beyond it (the 1.5 deg gate is a constraint, not a
+    price)."""
 
     def __init__(self, n: int, weight: float, steering_ratio: float, wheelbase_m: float, device: str = "cpu",
-                 dt: float = DT_CONTROL) -> None:
+                 dt: float = DT_CONTROL, tolerance_rad: float = 0.0) -> None:
         self.psi = torch.zeros(n, device=device)
         self.weight, self.steering_ratio, self.wheelbase_m, self.dt = weight, steering_ratio, wheelbase_m, dt
+        self.tolerance = tolerance_rad
 
     def step(self, obs_next: torch.Tensor) -> torch.Tensor:
         """Advance by one step with the observations after it ``(B, 18)``; the term ``(B,)`` (<= 0)."""
         braking = obs_next[:, I_FB] >= ONSET_N
         psi = self.psi + yaw_error(obs_next, self.steering_ratio, self.wheelbase_m) * self.dt
         self.psi = torch.where(braking, psi, torch.zeros_like(psi))
-        return -self.weight * self.psi.abs()
+        return -self.weight * (self.psi.abs() - self.tolerance).clamp_min(0.0)
 
     def reset(self, idx: torch.Tensor) -> None:
         """Episodes ``idx`` start again (heading error 0)."""

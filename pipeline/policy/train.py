@@ -11,6 +11,7 @@ finished episodes (standstill, or ``h_max`` steps: a truncation, bootstrapped) r
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -47,7 +48,8 @@ class PolicyTrainParams:
     decisions: str = "valve"  #: what a choice means: ``valve`` codes (paper) or ``slip`` targets (``decisions.py``)
     aug_mode: str = "shift"  #: speed augmentation: ``shift`` (paper) or slip-preserving ``scale`` (``augment.py``)
     input_scales: str = "data"  #: policy input normalisation: ``data`` (paper) or ``floored`` (``features.py``)
-    heading_weight: float = 0.0  #: per rad of heading error, added to the contract's reward (``reward.Heading``)
+    heading_weight: float = 0.0  #: per rad of heading error beyond the tolerance, added to the contract's reward
+    heading_tolerance_deg: float = 0.0  #: heading error the term leaves free (``reward.Heading``)
     heading_input: bool = False  #: the policy also sees that heading error (``features.state_features``)
     seed: int = 0
 
@@ -95,7 +97,8 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
 
     window = env.reset()
     aug = v_aug(env.b)
-    heading = Heading(env.b, p.heading_weight, steering_ratio, wheelbase_m, env.device)
+    heading = Heading(env.b, p.heading_weight, steering_ratio, wheelbase_m, env.device,
+                      tolerance_rad=math.radians(p.heading_tolerance_deg))
     ep_ret = torch.zeros(env.b, device=env.device)
     ep_terms = {k: torch.zeros(env.b, device=env.device) for k in ("speed", "yaw", "slip", "heading", "paper")}
     finished: list[dict[str, float]] = []

@@ -33,6 +33,8 @@ from pipeline.canbus.build import decode_context
 from pipeline.config import evaluate_config, load_params
 from pipeline.contract import DT_CONTROL, OBS_CHANNELS
 from pipeline.dynamics import checkpoint as dyn_checkpoint
+from pipeline.evaluate.bar import Bar
+from pipeline.evaluate.bar import markdown as bar_markdown
 from pipeline.evaluate.gap import GAP_FIELDS, gap_markdown, platform_gap
 from pipeline.evaluate.iteration import write_campaign
 from pipeline.evaluate.model_gap import model_gap_markdown, model_vs_sim
@@ -63,7 +65,8 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
     params = load_params(params_path)
     cfg = evaluate_config(params)
     policy = checkpoint.load(policy_dir)
-    reg = json.loads((Path(policy_dir) / REGISTRY_FILE).read_text())
+    reg_file = Path(policy_dir) / REGISTRY_FILE  # absent: a policy folder of a bench run, never registered
+    reg = json.loads(reg_file.read_text()) if reg_file.is_file() else None
     paper = read_paper(paper_tables) if paper_tables and Path(paper_tables).is_file() else {}
     main = platform(cfg.track)
 
@@ -93,11 +96,18 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
     bar.close()
     model_gap = _model_gap(dynamics, policy, suites) if cfg.model_gap else None
 
-    tags = {"policy_version": str(reg["version"]), "train_policy_run_id": reg["run_id"],
-            "dynamics_run_id": reg.get("dynamics_run_id", ""), "dataset_digest": reg.get("dataset_digest", "")}
+    tags = ({"policy_version": str(reg["version"]), "train_policy_run_id": reg["run_id"],
+             "dynamics_run_id": reg.get("dynamics_run_id", ""), "dataset_digest": reg.get("dataset_digest", "")}
+            if reg else {"policy_version": "unregistered", "policy_dir": str(policy_dir)})
     with tracking.stage_run("evaluate", {"evaluate": params.get("evaluate", {})}, tags=tags), \
             atomic_dir(out) as tmp:
         flat = _write_suites(tmp, suites, paper)
+        verdict = Bar(cfg.max_deviation_deg).verdict(*(suites[n].results for n in (IN_DIST.name, OUT_OF_DIST.name)))
+        write_text(tmp / "bar.md", "\n\n".join(f"## {n}\n\n" + bar_markdown(suites[n].results, CONTROLLERS,
+                                                                             Bar(cfg.max_deviation_deg))
+                                               for n in (IN_DIST.name, OUT_OF_DIST.name))
+                   + f"\n\nThe ABS bar: {verdict}\n")
+        flat |= {f"bar.{k}": float(bool(v)) for k, v in verdict.items()}
         if gap is not None:
             write_text(tmp / "reality_gap.md", gap_markdown(gap, paper))
             write_text(tmp / "reality_gap.csv", _csv(gap, ("speed_kmh", *GAP_FIELDS)))
@@ -113,7 +123,7 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
         if cfg.log_campaign:
             db, smap, _, _ = decode_context(None, str(signals))
             (tmp / "campaign").mkdir()
-            write_campaign(suites[IN_DIST.name], "policy", tmp / "campaign", db, smap, reg["version"],
+            write_campaign(suites[IN_DIST.name], "policy", tmp / "campaign", db, smap, reg["version"] if reg else 0,
                            smap.dbc_path, cfg.log_format)
         write_json(tmp / "results.json", {name: r.results for name, r in suites.items()})
         decision = decide_promotion(suites, cfg, reg)
@@ -124,7 +134,8 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
         mlflow.set_tags({"promotion": "champion" if decision["promoted"] else "challenger"})
         mlflow.log_artifacts(str(tmp))
     write_json(metrics_path, flat | summary)
-    apply_promotion(decision)  # the registry changes only once every output is written
+    if reg:
+        apply_promotion(decision)  # the registry changes only once every output is written
     return decision
 
 
@@ -187,10 +198,10 @@ def _csv(rows: dict[str, dict[str, float]], fields: tuple[str, ...]) -> str:
     return "\n".join([head, *(f"{sc}," + ",".join(f"{g[k]:.4f}" for k in fields) for sc, g in rows.items())]) + "\n"
 
 
-def decide_promotion(suites: dict[str, SuiteRun], cfg, reg: dict) -> dict:
+def decide_promotion(suites: dict[str, SuiteRun], cfg, reg: dict | None) -> dict:
     """The promotion decision (nothing is written): gate the evaluated version on every scenario of both suites,
     score it on the OOD suite against the current champion (:func:`pipeline.evaluate.promote.decide`)."""
-    version = str(reg["version"])
+    version = str(reg["version"]) if reg else "unregistered"
     candidate = {f"{name}/{sc}": row["policy"] for name, r in suites.items() for sc, row in r.results.items()}
     ood = [k for k in candidate if k.startswith(OUT_OF_DIST.name + "/")]
     champ = tracking.alias_version(REGISTERED_MODEL, "champion")
@@ -203,6 +214,11 @@ def decide_promotion(suites: dict[str, SuiteRun], cfg, reg: dict) -> dict:
     summary = (f"reinvbc-policy version {version}: {'promoted to champion' if d.promote else 'stays challenger'}"
                f"{' and loses champion' if demoted else ''} — OOD mean stopping efficiency {d.score:.3f}; champion "
                f"before: {before}" + "".join(f"\n- {r}" for r in d.reasons))
+    if not reg:
+        summary = ("an unregistered policy folder: the gates and the score are computed, the registry is not touched"
+                   f" — OOD mean stopping efficiency {d.score:.3f}" + "".join(f"\n- {r}" for r in d.reasons))
+        return {"version": None, "promoted": False, "score": d.score, "demoted": False, "champion_before": None,
+                "reasons": list(d.reasons), "summary": summary}
     return {"version": int(version), "promoted": d.promote, "score": d.score, "demoted": demoted,
             "champion_before": int(champ.version) if champ else None, "reasons": list(d.reasons), "summary": summary}
 

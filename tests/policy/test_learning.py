@@ -20,7 +20,7 @@ from pipeline.policy.train import PolicyTrainParams, train_policy
 
 H = 20
 SCENARIO = ("split_friction_straight",)
-HEADING_WEIGHT = 20.0
+HEADING_WEIGHT, TOLERANCE_DEG = 60.0, 0.5  #: the default profile's heading term
 ITERATIONS = 600
 MARGIN = 100.0  #: required gain of the car objective (reward units; measured gains: bench/RESULTS.md)
 
@@ -30,12 +30,13 @@ MARGIN = 100.0  #: required gain of the car objective (reward units; measured ga
 def test_a_short_run_on_the_true_dynamics_beats_the_untrained_actor_on_the_car(seed):
     torch.set_num_threads(1)
     mean, std = input_scales(torch.zeros(18), torch.ones(18), "floored")
-    check = SimCheck(40.0, (1, 2), SCENARIO, heading_weight=HEADING_WEIGHT)
+    check = SimCheck(40.0, (1, 2), SCENARIO, heading_weight=HEADING_WEIGHT, heading_tolerance_deg=TOLERANCE_DEG)
     torch.manual_seed(seed)
     before = check.policy(Policy(Actor(state_dim(H, True), (64, 64)), mean, std, H, "slip", True))
     p = PolicyTrainParams(envs=16, iterations=ITERATIONS, warmup_iterations=20, buffer=20_000, h_max=200,
                           aug_low_kmh=0.0, aug_high_kmh=0.0, eval_every=ITERATIONS, decisions="slip",
-                          aug_mode="scale", input_scales="floored", heading_weight=HEADING_WEIGHT, heading_input=True,
+                          aug_mode="scale", input_scales="floored", heading_weight=HEADING_WEIGHT,
+                          heading_tolerance_deg=TOLERANCE_DEG, heading_input=True,
                           seed=seed)
     _, recs = train_policy(SimWindowEnv(16, H, 200, seed=seed, scenarios=SCENARIO),
                            {"obs_mean": torch.zeros(18), "obs_std": torch.ones(18)}, 15.5, 2.68, p,
