@@ -53,6 +53,9 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a setting of params.yaml policy (SACParams or PolicyTrainParams), e.g. n_step=5")
     ap.add_argument("--only", choices=("model", "simulator"), help="run one of the two")
+    ap.add_argument("--sim-speed", type=float, nargs=2, metavar=("LO", "HI"), default=(40.0, 40.0),
+                    help="braking speeds of the simulator run, km/h (default: 40 40, the data's); with a range "
+                         "the speed augmentation is off there (the stops themselves vary)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     params = load_params()
@@ -71,15 +74,16 @@ def main() -> None:
     check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds, heading_weight=cfg.train.heading_weight,
                      heading_tolerance_deg=cfg.train.heading_tolerance_deg)
     envs = {"model": lambda: ModelEnv(model, train, h, tp.envs, tp.h_max, seed=tp.seed, braking_starts=True),
-            "simulator": lambda: SimWindowEnv(tp.envs, h, tp.h_max, seed=tp.seed)}
+            "simulator": lambda: SimWindowEnv(tp.envs, h, tp.h_max, seed=tp.seed, speed_kmh=tuple(a.sim_speed))}
     final = {}
     print(f"# {platform.processor() or platform.machine()}, torch {torch.__version__}, {a.threads} threads")
     print(f"# {tp}\n# {sp}")
     for name, make_env in envs.items():
         if a.only and name != a.only:
             continue
-        p = tp if name == "model" or tp.aug_mode == "scale" else dataclasses.replace(tp, aug_low_kmh=0.0,
-                                                                                     aug_high_kmh=0.0)
+        real_speeds = a.sim_speed[0] != a.sim_speed[1]
+        keep_aug = name == "model" or (tp.aug_mode == "scale" and not real_speeds)
+        p = tp if keep_aug else dataclasses.replace(tp, aug_low_kmh=0.0, aug_high_kmh=0.0)
         best: dict = {"score": math.inf}
 
         def keep(iteration: int, rec: dict[str, float], policy: Policy, best: dict = best) -> None:

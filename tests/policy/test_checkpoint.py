@@ -66,7 +66,7 @@ def test_controller_keeps_the_h_step_window_oldest_first():
     pol = _policy()
     seen = []
     pol_act = pol.act
-    pol.act = lambda w: (seen.append(np.array(w)), pol_act(w))[1]
+    pol.act = lambda w, psi=None: (seen.append(np.array(w)), pol_act(w, psi))[1]
     ctl = PolicyController(pol)
     ctl.reset(np.arange(2, dtype=np.uint64))
     for k in range(6):
