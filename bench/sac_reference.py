@@ -18,7 +18,6 @@ Usage: ``python bench/sac_reference.py [--iterations 3000] [--eval-every 500] [-
 from __future__ import annotations
 
 import argparse
-import copy
 import csv
 import dataclasses
 import math
@@ -90,10 +89,7 @@ def main() -> None:
             print(f"# window {iteration}: " + ", ".join(f"{k} {rec.get(k, float('nan')):.3g}" for k in KEYS),
                   flush=True)
             if rec["sim.score"] < best["score"]:
-                best.update(score=rec["sim.score"], iteration=iteration,
-                            policy=Policy(copy.deepcopy(policy.actor), policy.obs_mean, policy.obs_std, policy.h,
-                                          policy.decisions, policy.heading, policy.steering_ratio,
-                                          policy.wheelbase_m))
+                best.update(score=rec["sim.score"], iteration=iteration, policy=policy.frozen())
 
         t0 = time.time()
         _, recs = train_policy(make_env(), norm, cfg.steering_ratio, cfg.wheelbase_m, p, sp, check.policy,

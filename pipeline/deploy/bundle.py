@@ -46,10 +46,8 @@ class PolicyGraph(nn.Module):
 
     def __init__(self, policy: Policy) -> None:
         super().__init__()
-        self.policy = Policy(policy.actor, policy.obs_mean.detach().clone().float(),
-                             policy.obs_std.detach().clone().float(), policy.h, policy.decisions, policy.heading,
-                             policy.steering_ratio, policy.wheelbase_m)
-        self.actor = policy.actor
+        self.policy = policy.frozen()
+        self.actor = self.policy.actor
         self.register_buffer("mean", self.policy.obs_mean)
         self.register_buffer("std", self.policy.obs_std)
 

@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 
 import numpy as np
 import torch
 
-from pipeline.contract import DT_CONTROL, N_VALVE_CODES, OBS_CHANNELS, expected_yaw_rate
+from pipeline.contract import N_VALVE_CODES
 from pipeline.policy.decisions import check_kind, valve_codes
 from pipeline.policy.features import state_features
 from pipeline.policy.nets import Actor
-from pipeline.policy.reward import ONSET_N
+from pipeline.policy.reward import Heading
 from pipeline.sim.controllers.base import Controller
-
-I_V, I_YAW, I_STEER, I_FB = (OBS_CHANNELS.index(c) for c in ("v", "yaw_rate", "steer", "f_brake"))
 
 
 class Policy:
@@ -41,6 +40,12 @@ class Policy:
             return state_features(window, self.obs_mean, self.obs_std)
         psi = torch.zeros(window.shape[0], device=window.device) if psi is None else psi
         return state_features(window, self.obs_mean, self.obs_std, psi)
+
+    def frozen(self) -> Policy:
+        """A snapshot on the CPU with an actor of its own (training goes on with this one)."""
+        return Policy(copy.deepcopy(self.actor).cpu(), self.obs_mean.detach().cpu().clone(),
+                      self.obs_std.detach().cpu().clone(), self.h, self.decisions, self.heading, self.steering_ratio,
+                      self.wheelbase_m)
 
     def codes(self, window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
         """Valve codes ``(B, 4)`` that the choices ``(B, 4)`` mean for windows ``(B, h, 18)``."""
@@ -79,25 +84,25 @@ class FixedChoices:
 
 
 class HeadingIntegrator:
-    """The heading error ``psi`` (rad) a heading policy takes: ``sum (yaw_rate - yaw_rate_exp) * dt`` over the
-    observations after the first while the driver brakes, 0 while the pedal force is below ``ONSET_N`` (the same
-    sum as ``reward.Heading`` in training; on the car it starts again at every brake application)."""
+    """The heading error ``psi`` (rad) a heading policy takes, from successive observations: ``reward.Heading``'s
+    sum (the same as in training), starting at 0 with the first observation; on the car it starts again at every
+    brake application."""
 
     def __init__(self, steering_ratio: float, wheelbase_m: float) -> None:
         self.steering_ratio, self.wheelbase_m = steering_ratio, wheelbase_m
-        self.psi: np.ndarray | None = None
+        self.sum: Heading | None = None
 
     def reset(self) -> None:
-        self.psi = None
+        self.sum = None
 
     def update(self, obs: np.ndarray) -> np.ndarray:
         """Take the newest observations ``(B, 18)``; the heading errors ``(B,)`` including them."""
-        if self.psi is None:
-            self.psi = np.zeros(len(obs), dtype=np.float64)
-            return self.psi.copy()
-        exp = expected_yaw_rate(obs[:, I_V], obs[:, I_STEER], self.steering_ratio, self.wheelbase_m)
-        self.psi = np.where(obs[:, I_FB] >= ONSET_N, self.psi + (obs[:, I_YAW] - exp) * DT_CONTROL, 0.0)
-        return self.psi.copy()
+        o = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        if self.sum is None:
+            self.sum = Heading(len(o), 0.0, self.steering_ratio, self.wheelbase_m)
+        else:
+            self.sum.step(o)
+        return self.sum.psi.numpy().astype(np.float64)
 
 
 def rollout_act(policy: Policy) -> Callable[[torch.Tensor], torch.Tensor]:

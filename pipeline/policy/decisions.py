@@ -29,7 +29,7 @@ from __future__ import annotations
 import torch
 
 from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, Valve
-from pipeline.policy.reward import slip
+from pipeline.policy.reward import ONSET_N, slip
 
 KINDS = ("valve", "slip")
 SLIP_TARGETS = (0.06, 0.10, 0.14)  #: slip targets of choices 1, 2, 3 (dimensionless)
@@ -38,7 +38,6 @@ SELECT_LOW_TARGET = 0.10  #: slip target the select-low wheel tracks otherwise
 SELECT_LOW_MARGIN_MPA = 0.5  #: pressure above the axle partner (MPa) from which select-low decreases
 BAND_LOW, BAND_HIGH = 0.02, 0.05  #: hold band below / decrease threshold above the target (slip)
 FAST_SLIP = 0.05  #: below this slip (and half the target) an uncontrolled wheel follows the driver (code 3)
-ONSET_N = 30.0  #: pedal force of a brake application (N; the decode's ``brake_on_n``)
 I_FB = OBS_CHANNELS.index("f_brake")
 I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
 PARTNER = [1, 0, 3, 2]  #: the other wheel of the same axle (fl-fr, rl-rr)

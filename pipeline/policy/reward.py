@@ -5,9 +5,10 @@ from __future__ import annotations
 import torch
 
 from pipeline.contract import DT_CONTROL, KMH_PER_MS, OBS_CHANNELS, REWARD_BETAS, SLIP_BAND, WHEEL_SPEED_CHANNELS
+from pipeline.dynamics.env import BRAKING_N
 
 I_V, I_YAW, I_STEER, I_FB = (OBS_CHANNELS.index(c) for c in ("v", "yaw_rate", "steer", "f_brake"))
-ONSET_N = 30.0  #: pedal force (N) from which the heading error is integrated (the decode's ``brake_on_n``)
+ONSET_N = BRAKING_N  #: pedal force (N) from which the heading error is integrated (a brake application)
 I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
 
 

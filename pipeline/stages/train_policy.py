@@ -12,7 +12,6 @@ MLflow pyfunc model registered as a new version of ``reinvbc-policy``.
 
 from __future__ import annotations
 
-import copy
 import csv
 import dataclasses
 import json
@@ -143,7 +142,7 @@ class BestTracker:
         for which, score in keys.items():
             if score < self.best[which][0]:
                 summary = {"iteration": iteration, "model_return": rec["model.total"], "sim_score": rec["sim.score"]}
-                self.best[which] = (score, summary, _frozen(policy))
+                self.best[which] = (score, summary, policy.frozen())
 
     def score(self, which: str) -> float:
         return self.best[which][0]
@@ -181,11 +180,6 @@ def checks_table(scores: dict[str, dict[str, float]]) -> str:
                             for s in (k.removeprefix("target.margin_") for k in pol if k.startswith("target.margin_")))
         out.append(f"\nShorter than both rule and no_control (the policy issue's target): {verdict}.")
     return "\n".join(out) + "\n"
-
-
-def _frozen(policy: Policy) -> Policy:
-    return Policy(copy.deepcopy(policy.actor).cpu(), policy.obs_mean.cpu(), policy.obs_std.cpu(), policy.h,
-                  policy.decisions, policy.heading, policy.steering_ratio, policy.wheelbase_m)
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:
