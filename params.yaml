@@ -65,7 +65,7 @@ policy:
   iterations: 9000             # model steps of the whole batch (one SAC update each after the warm-up)
   updates_per_iteration: 1
   n_step: 1                    # rewards summed per critic target (1 = the paper's one-step SAC)
-  decisions: slip              # a choice is a per-wheel slip target turned into valve codes (paper: valve codes)
+  decisions: slip_yaw          # a choice is a per-wheel slip target turned into valve codes, yaw-guarded (paper: valve)
   aug_mode: scale              # speed augmentation scales v and w together: slip-preserving (paper: shift)
   input_scales: floored        # policy input std floored at physical scales: curves stay a few units (paper: data)
   heading_weight: 60.0         # reward: - w * max(0, |heading error| - tol) (rad) beside the contract's (paper: 0)

@@ -45,9 +45,11 @@ def main() -> None:
             print(f"\n## {folder}: {name} ({time.time() - t0:.0f} s)\n")
             print(markdown(r, ("policy", *BASELINES), bar))
         print(f"\nverdict {folder}: {v}")
-    print("\n| policy | in distribution | out of distribution | met | stretch |\n|---|---|---|---|---|")
+    print("\n| policy | in distribution | out of distribution | out of distribution, vs abs (proposed) | met "
+          "| stretch |\n|---|---|---|---|---|---|")
     for folder, v in verdicts:
-        print(f"| {folder} | {v['in_distribution']} | {v['out_of_distribution']} | {v['met']} | {v['stretch']} |")
+        print(f"| {folder} | {v['in_distribution']} | {v['out_of_distribution']} | {v['out_of_distribution_vs_ref']} "
+              f"| {v['met']} | {v['stretch']} |")
 
 
 if __name__ == "__main__":

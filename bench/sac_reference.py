@@ -34,12 +34,12 @@ from pipeline.dynamics.data import Normaliser, load_split
 from pipeline.dynamics.env import ModelEnv
 from pipeline.policy import checkpoint as policy_checkpoint
 from pipeline.policy.act import Policy
-from pipeline.policy.check import SimCheck
+from pipeline.policy.check import SimCheck, bar_score
 from pipeline.policy.sim_env import SimWindowEnv
-from pipeline.policy.train import train_policy
+from pipeline.policy.train import PolicyTrainParams, train_policy
 
 KEYS = ("return", "reward_paper", "q", "entropy", "sim.objective", "sim.distance_high", "sim.distance_low",
-        "sim.distance_split", "sim.deviation_max", "sim.lockup_share", "sim.return", "sim.score")
+        "sim.distance_split", "sim.deviation_max", "sim.lockup_share", "sim.return", "sim.score", "sim.bar")
 
 
 def main() -> None:
@@ -55,6 +55,10 @@ def main() -> None:
     ap.add_argument("--sim-speed", type=float, nargs=2, metavar=("LO", "HI"), default=(40.0, 40.0),
                     help="braking speeds of the simulator run, km/h (default: 40 40, the data's); with a range "
                          "the speed augmentation is off there (the stops themselves vary)")
+    ap.add_argument("--select", choices=("score", "bar"), default="score",
+                    help="which window DIR/policy is: best check score (sim.score) or best by the ABS bar on the "
+                         "check (sim.bar: worst distance ratio to abs plus lock-up and deviation penalties)")
+    ap.add_argument("--windows", action="store_true", help="also write every window's policy, DIR/windows_<run>/IT")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     params = load_params()
@@ -70,8 +74,14 @@ def main() -> None:
     seed = cfg.seeds[0] if a.seed is None else a.seed
     tp = dataclasses.replace(cfg.train, iterations=a.iterations, eval_every=a.eval_every, seed=seed)
     sp = cfg.sac
-    check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds, heading_weight=cfg.train.heading_weight,
-                     heading_tolerance_deg=cfg.train.heading_tolerance_deg)
+    check = SimCheck.of(cfg)
+    ref = check.baseline("abs")  # the bar's reference on the check (sim.bar)
+
+    def save(policy: Policy, folder: Path, run: str, p: PolicyTrainParams, iteration: int, score: float) -> None:
+        policy_checkpoint.save(policy, folder, sp.hidden, {
+            "trained_in": run, "seed": seed, "iteration": iteration, "sim_score": score,
+            "settings": {**dataclasses.asdict(p), **dataclasses.asdict(sp)}})
+
     envs = {"model": lambda: ModelEnv(model, train, h, tp.envs, tp.h_max, seed=tp.seed, braking_starts=True),
             "simulator": lambda: SimWindowEnv(tp.envs, h, tp.h_max, seed=tp.seed, speed_kmh=tuple(a.sim_speed))}
     final = {}
@@ -84,12 +94,18 @@ def main() -> None:
         keep_aug = name == "model" or (tp.aug_mode == "scale" and not real_speeds)
         p = tp if keep_aug else dataclasses.replace(tp, aug_low_kmh=0.0, aug_high_kmh=0.0)
         best: dict = {"score": math.inf}
+        best_bar: dict = {"score": math.inf}
 
-        def keep(iteration: int, rec: dict[str, float], policy: Policy, best: dict = best) -> None:
+        def keep(iteration: int, rec: dict[str, float], policy: Policy, best: dict = best,
+                 best_bar: dict = best_bar, name: str = name, p: PolicyTrainParams = p) -> None:
+            rec["sim.bar"] = bar_score(rec, ref)
             print(f"# window {iteration}: " + ", ".join(f"{k} {rec.get(k, float('nan')):.3g}" for k in KEYS),
                   flush=True)
-            if rec["sim.score"] < best["score"]:
-                best.update(score=rec["sim.score"], iteration=iteration, policy=policy.frozen())
+            for b, key in ((best, "sim.score"), (best_bar, "sim.bar")):
+                if rec[key] < b["score"]:
+                    b.update(score=rec[key], iteration=iteration, policy=policy.frozen())
+            if a.out and a.windows:
+                save(policy.frozen(), a.out / f"windows_{name}" / str(iteration), name, p, iteration, rec["sim.score"])
 
         t0 = time.time()
         _, recs = train_policy(make_env(), norm, cfg.steering_ratio, cfg.wheelbase_m, p, sp, check.policy,
@@ -98,13 +114,13 @@ def main() -> None:
         print("| iteration | " + " | ".join(KEYS) + " |\n|---|" + "---|" * len(KEYS))
         for r in recs:
             print(f"| {r['iteration']} | " + " | ".join(f"{r.get(k, float('nan')):.3g}" for k in KEYS) + " |")
-        print(f"best simulator check: iteration {best['iteration']}, score {best['score']:.3g}")
+        print(f"best simulator check: iteration {best['iteration']}, score {best['score']:.3g}; by the ABS bar: "
+              f"iteration {best_bar['iteration']}, {best_bar['score']:.3g}")
         final[name] = best["score"]
         if a.out:
             folder = a.out / ("policy" if name == "simulator" else "policy_model")
-            policy_checkpoint.save(best["policy"], folder, sp.hidden, {
-                "trained_in": name, "seed": seed, "iteration": best["iteration"], "sim_score": best["score"],
-                "settings": {**dataclasses.asdict(p), **dataclasses.asdict(sp)}})
+            chosen = best_bar if a.select == "bar" else best
+            save(chosen["policy"], folder, name, p, chosen["iteration"], chosen["score"])
             with open(a.out / f"curves_{name}.csv", "w", newline="") as fh:
                 w = csv.DictWriter(fh, fieldnames=sorted({k for r in recs for k in r}))
                 w.writeheader()

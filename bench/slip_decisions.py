@@ -1,6 +1,7 @@
 """What each meaning of a slip decision does on its own: fixed choices through the inner loop
 (``pipeline/policy/decisions.py``) on the policy stage's simulator check (40 km/h, three straights), beside
-``abs``, ``rule`` and ``no_control``: the room a learned choice has, and what it must learn (yaw on split friction).
+``abs``, ``rule`` and ``no_control``: the room a learned choice has, and what it must learn (yaw on split friction),
+for both slip kinds: ``slip`` and ``slip_yaw`` (the same with the yaw guard).
 Usage: ``python bench/slip_decisions.py [--seeds 1 2]``.
 """
 
@@ -27,7 +28,8 @@ def main() -> None:
     print(f"# {platform.machine()}, 40 km/h, seeds {a.seeds}; choices {describe('slip')['choices']}")
     print("| controller | distance high / low / split (m) | max deviation (deg) | lock-up share |\n|---|---|---|---|")
     runs = {n: check.run(make_controller(n)) for n in ("abs", "rule", "no_control")}
-    runs |= {n: check.run(PolicyController(FixedChoices(c))) for n, c in FIXED.items()}
+    for kind in ("slip", "slip_yaw"):  # without and with the yaw guard
+        runs |= {f"{kind}: {n}": check.run(PolicyController(FixedChoices(c, kind))) for n, c in FIXED.items()}
     for n, r in runs.items():
         d = " / ".join(f"{r[f'sim.distance_{s}']:.2f}" for s in ("high", "low", "split"))
         print(f"| {n} | {d} | {r['sim.deviation_max']:.1f} | {r['sim.lockup_share']:.2f} |")

@@ -36,11 +36,11 @@ def test_simulate_brakes_with_a_policy_folder(tmp_path, capsys):
     from pipeline.policy import checkpoint
     from pipeline.policy.act import Policy
     from pipeline.policy.features import input_scales, state_dim
-    from pipeline.policy.nets import Actor
+    from tests.actors import random_actor
 
     torch.manual_seed(0)
-    pol = Policy(Actor(state_dim(20, True), (16,)), *input_scales(torch.zeros(18), torch.ones(18), "floored"), 20,
-                 "slip", True)
+    pol = Policy(random_actor(state_dim(20, True), (16,)),
+                 *input_scales(torch.zeros(18), torch.ones(18), "floored"), 20, "slip", True)
     checkpoint.save(pol, tmp_path / "policy", (16,))
     assert main(["simulate", "--scenario", "high_adhesion_straight", "--speed", "40", "--policy",
                  str(tmp_path / "policy"), "--json"]) == 0

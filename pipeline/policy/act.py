@@ -49,7 +49,7 @@ class Policy:
 
     def codes(self, window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
         """Valve codes ``(B, 4)`` that the choices ``(B, 4)`` mean for windows ``(B, h, 18)``."""
-        return valve_codes(self.decisions, window, choice)
+        return valve_codes(self.decisions, window, choice, self.steering_ratio, self.wheelbase_m)
 
     def code_scores(self, window: torch.Tensor, psi: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 4, 4)`` per wheel and valve code, whose argmax is the command: the actor's logits for ``valve``
@@ -80,7 +80,8 @@ class FixedChoices:
 
     def act(self, window: np.ndarray | torch.Tensor, psi: np.ndarray | None = None) -> np.ndarray:
         w = torch.as_tensor(np.asarray(window, dtype=np.float32))
-        return valve_codes(self.decisions, w, self.choice.expand(len(w), -1)).numpy().astype(np.int64)
+        codes = valve_codes(self.decisions, w, self.choice.expand(len(w), -1), self.steering_ratio, self.wheelbase_m)
+        return codes.numpy().astype(np.int64)
 
 
 class HeadingIntegrator:

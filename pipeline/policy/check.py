@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,9 @@ from pipeline.policy.act import Policy, PolicyController
 from pipeline.sim.controllers import Controller, make_controller
 from pipeline.sim.runner import Trace, run_episodes
 from pipeline.sim.scenarios import IN_DISTRIBUTION, make_episode
+
+if TYPE_CHECKING:
+    from pipeline.config import PolicyConfig
 
 SHORT = {"high_adhesion_straight": "high", "low_adhesion_straight": "low", "split_friction_straight": "split"}
 
@@ -56,6 +60,13 @@ class SimCheck:
                 "sim.score": rel + lock + max(0.0, dev - 1.0)}
         return out
 
+    @classmethod
+    def of(cls, cfg: PolicyConfig) -> SimCheck:
+        """The check a policy configuration asks for: its speed and seeds, its training reward's heading term."""
+        t = cfg.train
+        return cls(cfg.check_speed_kmh, tuple(cfg.check_seeds), heading_weight=t.heading_weight,
+                   heading_tolerance_deg=t.heading_tolerance_deg)
+
     def policy(self, policy: Policy) -> dict[str, float]:
         return self.run(PolicyController(policy))
 
@@ -79,6 +90,16 @@ def target(scores: dict[str, dict[str, float]], policy: str = "policy",
         out[f"target.{s}"] = float(margin > 0)
     out["target.met"] = float(all(out[f"target.{s}"] for s in surfaces))
     return out
+
+
+def bar_score(rec: dict[str, float], ref: dict[str, float], max_deviation_deg: float = 1.5) -> float:
+    """The ABS bar (``pipeline/evaluate/bar.py``) as one number on the check's records (lower is better): the
+    worst distance ratio to the reference ``ref`` (``abs``'s check) over the surfaces, plus the lock-up share, plus
+    every degree of deviation beyond ``max_deviation_deg``. Below 1.05 with no penalty: the bar holds on the
+    check; the selection criterion that weighs each surface by ``abs``, not by the friction limit."""
+    surfaces = [k for k in ref if k.startswith("sim.distance_")]
+    worst = max(rec[k] / ref[k] for k in surfaces)
+    return worst + rec["sim.lockup_share"] + max(0.0, rec["sim.deviation_max"] - max_deviation_deg)
 
 
 def episode_return(trace: Trace, i: int, heading_weight: float = 0.0, heading_tolerance_rad: float = 0.0) -> float:

@@ -12,12 +12,24 @@ exports (TorchScript, ONNX) all compute the same codes from the same window. Per
 - ``ahead > target + BAND_HIGH`` → decrease (2); ``ahead > target - BAND_LOW`` → hold (0); else increase (1);
 - during the driver's initial build-up only — the window's oldest sample is not yet braking (pedal force below
   ``ONSET_N``: the first 0.4 s of a stop), the wheel has not been in control (no slip above ``target +
-  BAND_HIGH`` and no pressure decrease in the window) and ``ahead < min(FAST_SLIP, target / 2)`` — no control
+  BAND_HIGH`` and no pressure decrease in the window), ``ahead < min(FAST_SLIP, target / 2)`` and the slip did not
+  rise by more than ``FAST_RATE`` over the last step (a wheel on wet basalt locks from one more code 3) — no control
   (3), the driver's fast build-up (code 3 after a dump would re-apply the master pressure in one cycle and relock
   the wheel: measured in ``bench/RESULTS.md``);
 - select-low: the wheel tracks the middle target, but holds when its pressure is above the other wheel's on the
   same axle and decreases when more than ``SELECT_LOW_MARGIN_MPA`` above it (what keeps a split-friction stop
   straight: the yaw moment comes from the front pressure difference).
+
+``slip_yaw`` (the default profile): the same choices and inner loop, then a *yaw guard* on every wheel, whatever
+its choice — the stateless counterpart of production ABS's yaw-moment build-up delay. When the car turns more than
+its steering asks (the yaw-rate error, measured minus kinematic, averaged over the ``YAW_SAMPLES`` newest samples,
+beyond ``YAW_RATE_TOL``; or the heading change it integrates to over the window beyond ``YAW_WINDOW_TOL``), the
+wheels on the side the car turns towards (left wheels brake the car round to the left) may not build above their
+axle partner: within ``YAW_HOLD_MPA`` below it or above, increase becomes hold, and more than
+``SELECT_LOW_MARGIN_MPA`` above it they decrease. The policy still chooses how hard each wheel brakes; the guard
+keeps the yaw moment that choice makes in bounds, as select-low does for one wheel. Measured on fixed choices
+(``bench/slip_decisions.py``): slip target 0.10 on every wheel turns the car by 24 deg on split friction without
+the guard, 1.5 deg with it, and stops in 15.6 m (``abs``: 15.2 m, 1.3 deg).
 
 Why (``bench/RESULTS.md``, "What one decision means"): with valve codes a locked wheel needs ~4–10 consecutive
 ``decrease`` decisions before anything improves, which one-step SAC never learns; with slip targets every choice
@@ -28,20 +40,26 @@ from __future__ import annotations
 
 import torch
 
-from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, Valve
-from pipeline.policy.reward import ONSET_N, slip
+from pipeline.contract import DT_CONTROL, OBS_CHANNELS, PRESSURE_CHANNELS, Valve
+from pipeline.policy.reward import ONSET_N, slip, yaw_error
 
-KINDS = ("valve", "slip")
+KINDS = ("valve", "slip", "slip_yaw")
 SLIP_TARGETS = (0.06, 0.10, 0.14)  #: slip targets of choices 1, 2, 3 (dimensionless)
 SELECT_LOW = 0  #: the choice that caps the wheel's pressure at the other wheel of its axle
 SELECT_LOW_TARGET = 0.10  #: slip target the select-low wheel tracks otherwise
 SELECT_LOW_MARGIN_MPA = 0.5  #: pressure above the axle partner (MPa) from which select-low decreases
 BAND_LOW, BAND_HIGH = 0.02, 0.05  #: hold band below / decrease threshold above the target (slip)
 FAST_SLIP = 0.05  #: below this slip (and half the target) an uncontrolled wheel follows the driver (code 3)
+FAST_RATE = 0.01  #: ... unless its slip rose by more than this over the last step (one code 3 adds ~4 MPa)
 I_FB = OBS_CHANNELS.index("f_brake")
 I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
 PARTNER = [1, 0, 3, 2]  #: the other wheel of the same axle (fl-fr, rl-rr)
 TARGETS = torch.tensor((SELECT_LOW_TARGET, *SLIP_TARGETS))  #: slip target per choice
+YAW_RATE_TOL = 0.008  #: yaw-rate error (rad/s) beyond which the yaw guard acts
+YAW_SAMPLES = 3  #: newest samples the yaw-rate error is averaged over
+YAW_WINDOW_TOL = 0.001  #: heading change over the window (rad) beyond which the yaw guard acts
+YAW_HOLD_MPA = 0.3  #: a guarded wheel holds from this far below its axle partner's pressure (MPa)
+LEFT = torch.tensor([True, False, True, False])  #: fl, fr, rl, rr: the wheels on the left
 
 
 def check_kind(kind: str) -> str:
@@ -62,7 +80,8 @@ def slip_codes(window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
     codes = torch.where(ahead > target - BAND_LOW, torch.full_like(codes, int(Valve.HOLD)), codes)
     codes = torch.where(ahead > target + BAND_HIGH, torch.full_like(codes, int(Valve.DECREASE)), codes)
     onset = (window[:, 0, I_FB] < ONSET_N)[:, None]  # the window still shows the pedal before the stop
-    fast = onset & ~in_control & (ahead < torch.clamp(target / 2, max=FAST_SLIP))
+    rising = eta[:, -1] - eta[:, -2] > FAST_RATE  # the wheel already slows faster than the car
+    fast = onset & ~in_control & ~rising & (ahead < torch.clamp(target / 2, max=FAST_SLIP))
     codes = torch.where(fast, torch.full_like(codes, int(Valve.NO_CONTROL)), codes)
     excess = p[:, -1] - p[:, -1, PARTNER]
     hold = torch.where(codes == int(Valve.DECREASE), codes, torch.full_like(codes, int(Valve.HOLD)))
@@ -72,18 +91,42 @@ def slip_codes(window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
     return torch.where(low, capped, codes)
 
 
-def valve_codes(kind: str, window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
-    """The valve codes ``(B, 4)`` that choices ``(B, 4)`` mean under ``kind``, for windows ``(B, h, 18)``."""
+def yaw_guard(window: torch.Tensor, codes: torch.Tensor, steering_ratio: float, wheelbase_m: float) -> torch.Tensor:
+    """Valve codes ``(B, 4)`` with the yaw guard applied (module docstring) for windows ``(B, h, 18)``."""
+    b, h, c = window.shape
+    err = yaw_error(window.reshape(-1, c), steering_ratio, wheelbase_m).view(b, h)  # rad/s, + = turning left
+    rate, turned = err[:, -YAW_SAMPLES:].mean(1), err.sum(1) * DT_CONTROL
+    to_left = (rate > YAW_RATE_TOL) | (turned > YAW_WINDOW_TOL)
+    to_right = (rate < -YAW_RATE_TOL) | (turned < -YAW_WINDOW_TOL)
+    left = LEFT.to(window.device)[None, :]
+    guarded = (to_left[:, None] & left) | (to_right[:, None] & ~left)
+    p = window[:, -1, I_P]
+    excess = p - p[:, PARTNER]
+    hold = torch.where(codes == int(Valve.DECREASE), codes, torch.full_like(codes, int(Valve.HOLD)))
+    capped = torch.where(excess > SELECT_LOW_MARGIN_MPA, torch.full_like(codes, int(Valve.DECREASE)),
+                         torch.where(excess > -YAW_HOLD_MPA, hold, codes))
+    return torch.where(guarded, capped, codes)
+
+
+def valve_codes(kind: str, window: torch.Tensor, choice: torch.Tensor, steering_ratio: float = 15.5,
+                wheelbase_m: float = 2.68) -> torch.Tensor:
+    """The valve codes ``(B, 4)`` that choices ``(B, 4)`` mean under ``kind``, for windows ``(B, h, 18)``; the yaw
+    guard of ``slip_yaw`` needs the car's steering ratio and wheelbase (m) for the kinematic yaw rate."""
     if kind == "valve":
         return choice
-    return slip_codes(window, choice)
+    codes = slip_codes(window, choice)
+    return yaw_guard(window, codes, steering_ratio, wheelbase_m) if kind == "slip_yaw" else codes
 
 
 def describe(kind: str) -> dict:
     """The decision meaning, for configs and the deployment bundle (so reimplementations can follow it)."""
     if check_kind(kind) == "valve":
         return {"kind": "valve", "choices": "valve codes 0 hold, 1 increase, 2 decrease, 3 no control"}
-    return {"kind": "slip", "choices": {"0": f"select-low (else slip target {SELECT_LOW_TARGET})",
-                                        **{str(i + 1): f"slip target {t}" for i, t in enumerate(SLIP_TARGETS)}},
-            "band_low": BAND_LOW, "band_high": BAND_HIGH, "fast_slip": FAST_SLIP,
-            "select_low_margin_mpa": SELECT_LOW_MARGIN_MPA, "doc": "pipeline/policy/decisions.py"}
+    out = {"kind": kind, "choices": {"0": f"select-low (else slip target {SELECT_LOW_TARGET})",
+                                     **{str(i + 1): f"slip target {t}" for i, t in enumerate(SLIP_TARGETS)}},
+           "band_low": BAND_LOW, "band_high": BAND_HIGH, "fast_slip": FAST_SLIP, "fast_rate": FAST_RATE,
+           "select_low_margin_mpa": SELECT_LOW_MARGIN_MPA, "doc": "pipeline/policy/decisions.py"}
+    if kind == "slip_yaw":
+        out["yaw_guard"] = {"yaw_rate_tol_rad_s": YAW_RATE_TOL, "samples": YAW_SAMPLES,
+                            "window_heading_tol_rad": YAW_WINDOW_TOL, "hold_mpa": YAW_HOLD_MPA}
+    return out

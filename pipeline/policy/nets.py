@@ -67,7 +67,13 @@ def _check(net: str) -> None:
 
 
 class Actor(nn.Module):
-    """Logits ``(B, 4 wheels, 4 codes)`` from a flattened normalised state (``net``: one of ``NETS``)."""
+    """Logits ``(B, 4 wheels, 4 codes)`` from a flattened normalised state (``net``: one of ``NETS``).
+
+    The output layer starts at zero: the untrained actor is the uniform policy (maximum entropy) for every state,
+    and its deterministic choice is choice 0 on every wheel (argmax takes the first of equal logits) — a known
+    controller, not an arbitrary function of the random weights, so "better than untrained" means one thing
+    (``tests/policy/test_learning.py``).
+    """
 
     def __init__(self, n_in: int, hidden: tuple[int, ...] = (256, 256), net: str = "joint") -> None:
         super().__init__()
@@ -75,6 +81,9 @@ class Actor(nn.Module):
         self.kind = net
         self.net = (WheelNet(n_in, hidden, N_VALVE_CODES) if net == "wheel"
                     else mlp(n_in, hidden, len(WHEELS) * N_VALVE_CODES))
+        last = self.net.rest[-1] if net == "wheel" else self.net[-1]
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x).view(-1, len(WHEELS), N_VALVE_CODES)

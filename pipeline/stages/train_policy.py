@@ -59,8 +59,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     train_eps = load_split(decoded, "train")
     digest = dataset_digest(read_manifest(decoded))
     norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
-    check = SimCheck(cfg.check_speed_kmh, cfg.check_seeds, heading_weight=cfg.train.heading_weight,
-                     heading_tolerance_deg=cfg.train.heading_tolerance_deg)
+    check = SimCheck.of(cfg)
     baselines = {name: check.baseline(name) for name in BASELINES}
     provenance = {"dataset_digest": digest, "dynamics_run_id": dyn_doc.get("mlflow_run_id", "unknown")}
     # the same starts for every window and seed; an env of its own, so that scoring leaves training's draws alone

@@ -101,10 +101,11 @@ def test_near_ties_may_take_either_code_but_decided_states_may_not(policy, state
 def test_exports_compute_the_slip_features_of_the_torch_policy(tmp_path, policy, states, net):
     from pipeline.policy.act import Policy
     from pipeline.policy.features import PER_STEP, state_dim
-    from pipeline.policy.nets import Actor
+    from tests.actors import random_actor
 
     torch.manual_seed(0)
-    trained_like = Policy(Actor(state_dim(policy.h), (16,), net).eval(), policy.obs_mean, policy.obs_std, policy.h)
+    trained_like = Policy(random_actor(state_dim(policy.h), (16,), net).eval(), policy.obs_mean, policy.obs_std,
+                          policy.h)
     x = trained_like.state(torch.as_tensor(states[:200])).view(200, policy.h, PER_STEP)
     no_slip = x.clone()
     no_slip[..., -4:] = 0.0
@@ -124,11 +125,11 @@ def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states, h
     from pipeline.policy import checkpoint
     from pipeline.policy.act import Policy
     from pipeline.policy.features import state_dim
-    from pipeline.policy.nets import Actor
+    from tests.actors import random_actor
 
     torch.manual_seed(1)
-    slip_pol = Policy(Actor(state_dim(policy.h, heading), (16,)).eval(), policy.obs_mean, policy.obs_std, policy.h,
-                      "slip", heading)
+    slip_pol = Policy(random_actor(state_dim(policy.h, heading), (16,)).eval(), policy.obs_mean, policy.obs_std,
+                      policy.h, "slip", heading)
     w = torch.as_tensor(states[:500])
     psi = np.linspace(-0.2, 0.2, 500).astype(np.float32) if heading else None
     codes = slip_pol.act(w, psi)

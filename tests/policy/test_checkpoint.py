@@ -10,12 +10,13 @@ from pipeline.contract import OBS_CHANNELS
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy, PolicyController
 from pipeline.policy.features import state_dim
-from pipeline.policy.nets import NETS, Actor
+from pipeline.policy.nets import NETS
+from tests.actors import random_actor
 
 
 def _policy(h=4, hidden=(16,), net="joint"):
     torch.manual_seed(0)
-    return Policy(Actor(state_dim(h), hidden, net), torch.linspace(0, 10, 18), torch.linspace(1, 3, 18), h)
+    return Policy(random_actor(state_dim(h), hidden, net), torch.linspace(0, 10, 18), torch.linspace(1, 3, 18), h)
 
 
 @pytest.mark.parametrize("net", NETS)

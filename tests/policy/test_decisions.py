@@ -7,7 +7,14 @@ import torch
 
 from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, Valve
 from pipeline.policy.act import FixedChoices, PolicyController
-from pipeline.policy.decisions import SELECT_LOW, SELECT_LOW_MARGIN_MPA, check_kind, slip_codes, valve_codes
+from pipeline.policy.decisions import (
+    SELECT_LOW,
+    SELECT_LOW_MARGIN_MPA,
+    YAW_RATE_TOL,
+    check_kind,
+    slip_codes,
+    valve_codes,
+)
 from pipeline.sim.controllers import make_controller
 from pipeline.sim.runner import run_episodes
 from pipeline.sim.scenarios import IN_DISTRIBUTION, make_episode
@@ -32,7 +39,7 @@ def _window(slips, pressures=(5.0, 5.0, 5.0, 5.0), v=30.0, h=4):
 def test_valve_decisions_are_the_codes_themselves():
     choice = torch.tensor([[0, 1, 2, 3]])
     assert torch.equal(valve_codes("valve", _window([(0.0,) * 4]), choice), choice)
-    with pytest.raises(ValueError, match="unknown decision kind 'codes'; known: valve, slip"):
+    with pytest.raises(ValueError, match="unknown decision kind 'codes'; known: valve, slip, slip_yaw"):
         check_kind("codes")
 
 
@@ -99,6 +106,48 @@ def test_a_constant_slip_target_never_locks_and_stops_like_the_production_abs():
     assert dist["mid"][0] <= 1.05 * dist["abs"][0] and dist["mid"][1] <= 1.05 * dist["abs"][1]
     assert dist["mid"][2] < dist["abs"][2] and max(m.deviation_deg for m in runs["mid"][4:]) > 10.0
     assert max(m.deviation_deg for m in runs["low"][4:]) < 1.5
+
+
+def _turning(yaw_rate, pressures):
+    """A straight-ahead window (steer 0, so the kinematic yaw rate is 0) in which the car turns at ``yaw_rate``
+    (rad/s, + = left), the driver braking all along (past the initial build-up), every wheel at slip 0.02 (below
+    every target: each would build)."""
+    w = _window([(0.02,) * 4], pressures=pressures)
+    w[..., OBS_CHANNELS.index("yaw_rate")] = yaw_rate
+    w[..., OBS_CHANNELS.index("f_brake")] = 300.0
+    return w
+
+
+def test_the_yaw_guard_stops_the_side_the_car_turns_towards_from_building_above_its_partner():
+    ch = torch.full((1, 4), MID)
+    pressures = (5.0, 4.9, 3.0, 3.0 + 2 * SELECT_LOW_MARGIN_MPA)  # fl just above fr, rr far above rl
+    straight = valve_codes("slip_yaw", _turning(0.0, pressures), ch)[0]
+    assert (straight == Valve.INCREASE).all()  # no turning: the slip loop's own codes
+    left = valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, pressures), ch)[0]
+    # turning left: fl (above fr) may not build; rl, 1 MPa below rr, still may; the right wheels build on
+    assert left[0] == Valve.HOLD and left[2] == Valve.INCREASE and left[1] == Valve.INCREASE == left[3]
+    right = valve_codes("slip_yaw", _turning(-2 * YAW_RATE_TOL, pressures), ch)[0]
+    # turning right: rr more than the margin above rl releases; fr, within YAW_HOLD_MPA below fl, holds
+    assert right[3] == Valve.DECREASE and right[1] == Valve.HOLD
+    assert right[0] == Valve.INCREASE == right[2]
+    far_below = valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, (3.0, 5.0, 3.0, 3.0)), ch)[0]
+    assert far_below[0] == Valve.INCREASE  # more than YAW_HOLD_MPA below fr: it may still build
+    # within the tolerance, and for the unguarded kind, nothing changes
+    assert (valve_codes("slip_yaw", _turning(0.5 * YAW_RATE_TOL, pressures), ch)[0] == Valve.INCREASE).all()
+    assert (valve_codes("slip", _turning(2 * YAW_RATE_TOL, pressures), ch)[0] == Valve.INCREASE).all()
+
+
+def test_with_the_yaw_guard_one_slip_target_brakes_split_friction_straight_and_as_short_as_abs():
+    """On the true dynamics: the 0.10 target on every wheel turns the car by > 10 deg on split friction without the
+    guard (test above); with it, the same choice stays within the 1.5 deg gate, locks nothing, and stops within
+    5 % of ``abs`` on all three straights (2 seeds each)."""
+    specs = [make_episode(n, 40.0, seed=s) for n in IN_DISTRIBUTION for s in (1, 2)]
+    runs = {name: run_episodes(specs, c).all_metrics() for name, c in
+            (("guarded", PolicyController(FixedChoices((MID,) * 4, "slip_yaw"))), ("abs", make_controller("abs")))}
+    dist = {k: [np.mean([m.distance_m for m in ms[i:i + 2]]) for i in (0, 2, 4)] for k, ms in runs.items()}
+    assert not any(m.lockup for m in runs["guarded"])
+    assert max(m.deviation_deg for m in runs["guarded"]) < 1.5
+    assert all(d <= 1.05 * a for d, a in zip(dist["guarded"], dist["abs"], strict=True))
 
 
 def test_the_heading_error_is_the_same_sum_in_training_on_the_car_and_in_the_check():

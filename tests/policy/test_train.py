@@ -125,7 +125,7 @@ def test_policy_params_are_validated_and_profiles_apply():
     # the default profile's policy design departs from the paper's (bench/RESULTS.md); the paper profile keeps it
     t, pt = cfg.train, paper.train
     assert (t.decisions, t.aug_mode, t.input_scales, t.heading_weight > 0, t.heading_input) == \
-        ("slip", "scale", "floored", True, True)
+        ("slip_yaw", "scale", "floored", True, True)
     assert (pt.decisions, pt.aug_mode, pt.input_scales, pt.heading_weight, pt.recorded_share, pt.heading_input) == \
         ("valve", "shift", "data", 0.0, 0.0, False)
     for bad, msg in (({"flux": 1}, "flux"), ({"decisions": "pedal"}, "decisions: 'pedal' is not one of"),
