@@ -60,6 +60,8 @@ def main() -> None:
                          "check (sim.bar: worst distance ratio to abs plus lock-up and deviation penalties)")
     ap.add_argument("--windows", action="store_true", help="also write every window's policy, DIR/windows_<run>/IT")
     a = ap.parse_args()
+    if a.windows and not a.out:
+        ap.error("--windows writes into --out DIR: give --out")
     torch.set_num_threads(a.threads)
     params = load_params()
     for kv in a.set:  # validated with the rest of the section
@@ -77,9 +79,11 @@ def main() -> None:
     check = SimCheck.of(cfg)
     ref = check.baseline("abs")  # the bar's reference on the check (sim.bar)
 
-    def save(policy: Policy, folder: Path, run: str, p: PolicyTrainParams, iteration: int, score: float) -> None:
+    def save(policy: Policy, folder: Path, run: str, p: PolicyTrainParams, iteration: int, rec: dict[str, float],
+             selected_by: str) -> None:
         policy_checkpoint.save(policy, folder, sp.hidden, {
-            "trained_in": run, "seed": seed, "iteration": iteration, "sim_score": score,
+            "trained_in": run, "seed": seed, "iteration": iteration, "sim_score": rec["sim.score"],
+            "sim_bar": rec["sim.bar"], "selected_by": selected_by,
             "settings": {**dataclasses.asdict(p), **dataclasses.asdict(sp)}})
 
     envs = {"model": lambda: ModelEnv(model, train, h, tp.envs, tp.h_max, seed=tp.seed, braking_starts=True),
@@ -103,9 +107,9 @@ def main() -> None:
                   flush=True)
             for b, key in ((best, "sim.score"), (best_bar, "sim.bar")):
                 if rec[key] < b["score"]:
-                    b.update(score=rec[key], iteration=iteration, policy=policy.frozen())
+                    b.update(score=rec[key], iteration=iteration, policy=policy.frozen(), rec=dict(rec))
             if a.out and a.windows:
-                save(policy.frozen(), a.out / f"windows_{name}" / str(iteration), name, p, iteration, rec["sim.score"])
+                save(policy.frozen(), a.out / f"windows_{name}" / str(iteration), name, p, iteration, rec, "window")
 
         t0 = time.time()
         _, recs = train_policy(make_env(), norm, cfg.steering_ratio, cfg.wheelbase_m, p, sp, check.policy,
@@ -120,7 +124,7 @@ def main() -> None:
         if a.out:
             folder = a.out / ("policy" if name == "simulator" else "policy_model")
             chosen = best_bar if a.select == "bar" else best
-            save(chosen["policy"], folder, name, p, chosen["iteration"], chosen["score"])
+            save(chosen["policy"], folder, name, p, chosen["iteration"], chosen["rec"], a.select)
             with open(a.out / f"curves_{name}.csv", "w", newline="") as fh:
                 w = csv.DictWriter(fh, fieldnames=sorted({k for r in recs for k in r}))
                 w.writeheader()

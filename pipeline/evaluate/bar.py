@@ -7,7 +7,7 @@ deviates at most ``max_deviation_deg``, and the mean distance is within ``distan
 ``ood_within`` scenarios. ``abs`` itself fails that out-of-distribution safety part in 5 of the 7 scenarios on
 this car (``bench/RESULTS.md``: every valve-code controller locks on the high-to-low friction jump, and ``abs``
 deviates 1.7-2.8 deg on four of them), so the verdict also gives the proposed replacement,
-``out_of_distribution_vs_ref``: lock-up only where the reference locks too, and a worst deviation of at most
+``out_of_distribution_vs_ref``: no more runs with a lock-up than the reference has, and a worst deviation of at most
 ``max(max_deviation_deg, the reference's)`` per scenario. Computed from a suite's per-run metrics
 (``suites.run_suite``), so the same numbers feed the bench, the evaluation stage and the promotion gate.
 """
@@ -44,7 +44,7 @@ class Bar:
                         "ref_deviation_max_deg": dev_ref, "ref_lockups": locks_ref,
                         "within": d <= self.distance_ratio * d_ref,
                         "safe": locks == 0 and dev <= self.max_deviation_deg,
-                        "safe_vs_ref": (locks == 0 or locks_ref > 0) and dev <= max(self.max_deviation_deg, dev_ref)})
+                        "safe_vs_ref": locks <= locks_ref and dev <= max(self.max_deviation_deg, dev_ref)})
         return out
 
     def verdict(self, in_dist: Runs, ood: Runs | None = None, policy: str = "policy", ref: str = "abs") -> dict:

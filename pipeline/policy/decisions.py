@@ -24,12 +24,14 @@ exports (TorchScript, ONNX) all compute the same codes from the same window. Per
 its choice — the stateless counterpart of production ABS's yaw-moment build-up delay. When the car turns more than
 its steering asks (the yaw-rate error, measured minus kinematic, averaged over the ``YAW_SAMPLES`` newest samples,
 beyond ``YAW_RATE_TOL``; or the heading change it integrates to over the window beyond ``YAW_WINDOW_TOL``), the
-wheels on the side the car turns towards (left wheels brake the car round to the left) may not build above their
-axle partner: within ``YAW_HOLD_MPA`` below it or above, increase becomes hold, and more than
-``SELECT_LOW_MARGIN_MPA`` above it they decrease. The policy still chooses how hard each wheel brakes; the guard
-keeps the yaw moment that choice makes in bounds, as select-low does for one wheel. Measured on fixed choices
-(``bench/slip_decisions.py``): slip target 0.10 on every wheel turns the car by 24 deg on split friction without
-the guard, 1.5 deg with it, and stops in 15.6 m (``abs``: 15.2 m, 1.3 deg).
+wheels on the side the car turns towards (left wheels brake the car round to the left) stop building near their
+axle partner: from ``YAW_HOLD_MPA`` below it, increase (and the driver's build-up, code 3) becomes hold, and more
+than ``SELECT_LOW_MARGIN_MPA`` above it they decrease; further below the partner the slip loop's code stands (in
+the initial build-up that can be one code-3 cycle, ~4 MPa: a known gap, ``bench/RESULTS.md``). The policy still
+chooses how hard each wheel brakes; the guard keeps the yaw moment that choice makes in bounds, as select-low does
+for one wheel. Measured on fixed choices (``bench/slip_decisions.py``): slip target 0.10 on every wheel turns the
+car by 23 deg on split friction without the guard, 0.9 deg with it, and stops in 15.5 m (``abs``: 15.2 m,
+1.3 deg).
 
 Why (``bench/RESULTS.md``, "What one decision means"): with valve codes a locked wheel needs ~4–10 consecutive
 ``decrease`` decisions before anything improves, which one-step SAC never learns; with slip targets every choice

@@ -117,11 +117,11 @@ def test_exports_compute_the_slip_features_of_the_torch_policy(tmp_path, policy,
     assert len(norm["input"]["per_step"]) == PER_STEP and "1 - w_fl / v" in norm["input"]["per_step"][18]
 
 
-@pytest.mark.parametrize("heading", [False, True])
-def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states, heading):
-    """A policy whose choices are slip targets: the exports hold the inner loop (``policy/decisions.py``), so their
-    codes are the torch policy's valve codes, not its choice indices; a heading policy's exports take the heading
-    error as a second input. The bundle and the saved policy say so."""
+@pytest.mark.parametrize("decisions,heading", [("slip", False), ("slip", True), ("slip_yaw", True)])
+def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states, decisions, heading):
+    """A policy whose choices are slip targets: the exports hold the inner loop (``policy/decisions.py``; with
+    ``slip_yaw`` its yaw guard too), so their codes are the torch policy's valve codes, not its choice indices; a
+    heading policy's exports take the heading error as a second input. The bundle and the saved policy say so."""
     from pipeline.policy import checkpoint
     from pipeline.policy.act import Policy
     from pipeline.policy.features import state_dim
@@ -129,7 +129,7 @@ def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states, h
 
     torch.manual_seed(1)
     slip_pol = Policy(random_actor(state_dim(policy.h, heading), (16,)).eval(), policy.obs_mean, policy.obs_std,
-                      policy.h, "slip", heading)
+                      policy.h, decisions, heading)
     w = torch.as_tensor(states[:500])
     psi = np.linspace(-0.2, 0.2, 500).astype(np.float32) if heading else None
     codes = slip_pol.act(w, psi)
@@ -138,12 +138,16 @@ def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states, h
     assert (codes != choices).any() and set(np.unique(codes)) > {0}
     if heading:  # the heading input matters to this actor: an export without it would disagree
         assert (slip_pol.act(w) != codes).any()
+    if decisions == "slip_yaw":  # the recorded windows hold turning cars: the guard changes some of the codes
+        unguarded = Policy(slip_pol.actor, policy.obs_mean, policy.obs_std, policy.h, "slip", heading)
+        assert (unguarded.act(w, psi) != codes).any()
     m = write_bundle(slip_pol, tmp_path / "b", states, DBC, SIGNALS, {})
-    assert m["decisions"]["kind"] == "slip" and all(v["ok"] for v in m["verification"])
+    assert m["decisions"]["kind"] == decisions and all(v["ok"] for v in m["verification"])
+    assert ("yaw_guard" in m["decisions"]) == (decisions == "slip_yaw")
     assert ("heading" in m["inputs"]) == heading
     for kind in ("onnx", "torchscript"):
         rt = load_bundle(tmp_path / "b", kind)[1]
         assert rt.takes_heading == heading and np.array_equal(rt.act(states[:500], psi), codes)
     checkpoint.save(slip_pol, tmp_path / "p", (16,))
     back = checkpoint.load(tmp_path / "p")
-    assert (back.decisions, back.heading) == ("slip", heading) and np.array_equal(back.act(w, psi), codes)
+    assert (back.decisions, back.heading) == (decisions, heading) and np.array_equal(back.act(w, psi), codes)

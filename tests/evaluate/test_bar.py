@@ -46,6 +46,8 @@ def test_the_proposed_out_of_distribution_part_forgives_what_the_reference_does_
         v = bar.verdict(ind, runs)
         assert v["out_of_distribution"] is False and v["out_of_distribution_vs_ref"] is True
     only_policy_locks = {**five, "s0": _runs(10.0, lock=True)}
+    locks_more_often = {**five, "s0": {**_runs(10.0, lock=True), "abs": _runs(10.0)["abs"][:4]
+                                       + [{"distance_m": 10.0, "deviation_deg": 0.2, "lockup": True}]}}
     drifts_more = {**five, "s1": _runs(10.0, dev=2.9, abs_dev=2.8)}
-    for runs in (only_policy_locks, drifts_more):
+    for runs in (only_policy_locks, locks_more_often, drifts_more):
         assert bar.verdict(ind, runs)["out_of_distribution_vs_ref"] is False

@@ -1,16 +1,19 @@
 """What one decision means: valve codes (paper) or slip targets turned into valve codes by the window's inner
 loop (``pipeline/policy/decisions.py``), on hand-made windows and on the simulated car."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
 
-from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, Valve
+from pipeline.contract import DT_CONTROL, OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, Valve
 from pipeline.policy.act import FixedChoices, PolicyController
 from pipeline.policy.decisions import (
     SELECT_LOW,
     SELECT_LOW_MARGIN_MPA,
     YAW_RATE_TOL,
+    YAW_WINDOW_TOL,
     check_kind,
     slip_codes,
     valve_codes,
@@ -71,6 +74,15 @@ def test_the_driver_builds_only_at_the_start_of_a_stop():
     assert (slip_codes(w, ch)[0] == Valve.INCREASE).all()
 
 
+def test_the_driver_stops_building_once_the_wheel_slips_faster():
+    """In the initial build-up a wheel whose slip rose by more than FAST_RATE in one step gets the inlet valve, not
+    one more code-3 cycle (~4 MPa: enough to lock a wet-basalt wheel), even below the fast-build slip."""
+    ch = torch.full((1, 4), MID)
+    steady, rising = _window([(0.02,) * 4]), _window([(0.005,) * 4, (0.02,) * 4])
+    assert (slip_codes(steady, ch)[0] == Valve.NO_CONTROL).all()
+    assert (slip_codes(rising, ch)[0] == Valve.INCREASE).all()
+
+
 def test_the_slip_extrapolation_releases_before_the_threshold():
     ch = torch.full((1, 4), MID)
     rising = _window([(0.08,) * 4, (0.13,) * 4])  # 0.13 now, 0.18 next step: above 0.10 + 0.05
@@ -108,12 +120,13 @@ def test_a_constant_slip_target_never_locks_and_stops_like_the_production_abs():
     assert max(m.deviation_deg for m in runs["low"][4:]) < 1.5
 
 
-def _turning(yaw_rate, pressures):
-    """A straight-ahead window (steer 0, so the kinematic yaw rate is 0) in which the car turns at ``yaw_rate``
-    (rad/s, + = left), the driver braking all along (past the initial build-up), every wheel at slip 0.02 (below
-    every target: each would build)."""
-    w = _window([(0.02,) * 4], pressures=pressures)
+def _turning(yaw_rate, pressures, steer=0.0, h=20):
+    """An h-step window (the policy's 20 by default) in which the car turns at ``yaw_rate`` (rad/s, + = left) with
+    the steering wheel at ``steer`` (rad), the driver braking all along (past the initial build-up), every wheel at
+    slip 0.02 (below every target: each would build)."""
+    w = _window([(0.02,) * 4], pressures=pressures, h=h)
     w[..., OBS_CHANNELS.index("yaw_rate")] = yaw_rate
+    w[..., OBS_CHANNELS.index("steer")] = steer
     w[..., OBS_CHANNELS.index("f_brake")] = 300.0
     return w
 
@@ -132,9 +145,28 @@ def test_the_yaw_guard_stops_the_side_the_car_turns_towards_from_building_above_
     assert right[0] == Valve.INCREASE == right[2]
     far_below = valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, (3.0, 5.0, 3.0, 3.0)), ch)[0]
     assert far_below[0] == Valve.INCREASE  # more than YAW_HOLD_MPA below fr: it may still build
-    # within the tolerance, and for the unguarded kind, nothing changes
-    assert (valve_codes("slip_yaw", _turning(0.5 * YAW_RATE_TOL, pressures), ch)[0] == Valve.INCREASE).all()
+    # the unguarded kind does not change, nor the guarded one within both tolerances
     assert (valve_codes("slip", _turning(2 * YAW_RATE_TOL, pressures), ch)[0] == Valve.INCREASE).all()
+    slow = 0.8 * YAW_WINDOW_TOL / (20 * DT_CONTROL)  # turning this slowly, the window's heading change stays inside
+    assert (valve_codes("slip_yaw", _turning(slow, pressures), ch)[0] == Valve.INCREASE).all()
+    # below the rate tolerance, but held for the whole 0.4 s window: the heading change trips the guard
+    drift = 1.5 * YAW_WINDOW_TOL / (20 * DT_CONTROL)
+    assert drift < YAW_RATE_TOL and valve_codes("slip_yaw", _turning(drift, pressures), ch)[0, 0] == Valve.HOLD
+
+
+def test_the_yaw_guard_leaves_a_car_alone_that_turns_as_its_steering_asks():
+    """In a left curve the car yaws at the kinematic rate of its steering (the car's steering ratio and wheelbase):
+    no yaw error, no guard; the same yaw rate with the wheel straight is a turn the driver did not ask for."""
+    ch = torch.full((1, 4), MID)
+    pressures = (5.0, 4.9, 3.0, 3.0)
+    steer = 0.5  # rad at the steering wheel
+    v = 30.0 / 3.6
+    yaw = v * math.tan(steer / 15.5) / 2.68  # the kinematic yaw rate (rad/s)
+    curve = valve_codes("slip_yaw", _turning(yaw, pressures, steer=steer), ch, 15.5, 2.68)[0]
+    assert (curve == Valve.INCREASE).all()
+    assert valve_codes("slip_yaw", _turning(yaw, pressures), ch, 15.5, 2.68)[0, 0] == Valve.HOLD
+    # another car (a longer steering ratio) reads the same curve as turning too much
+    assert valve_codes("slip_yaw", _turning(yaw, pressures, steer=steer), ch, 25.0, 2.68)[0, 0] == Valve.HOLD
 
 
 def test_with_the_yaw_guard_one_slip_target_brakes_split_friction_straight_and_as_short_as_abs():

@@ -65,9 +65,9 @@ def short_run(seed: int) -> dict[str, float]:
     return recs[-1]
 
 
+@pytest.mark.slow  # three 20 s SAC runs; in `make test` and CI, not in `make test-fast`
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_short_run_on_the_true_dynamics_raises_the_car_objective_well_above_the_untrained_actor(fixed, seed):
-    torch.set_num_threads(2)
     after = short_run(seed)
     best = max(fixed.values())
     # more than half of the way from the untrained actor (select-low) to the best fixed choice, safely
