@@ -9,5 +9,5 @@ from pipeline.policy.nets import Actor
 def random_actor(n_in: int, hidden: tuple[int, ...], net: str = "joint") -> Actor:
     """An ``Actor`` whose output layer has torch's default random initialisation."""
     actor = Actor(n_in, hidden, net)
-    (actor.net.rest[-1] if net == "wheel" else actor.net[-1]).reset_parameters()
+    actor.output_layer.reset_parameters()
     return actor

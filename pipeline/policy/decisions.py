@@ -85,12 +85,17 @@ def slip_codes(window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
     rising = eta[:, -1] - eta[:, -2] > FAST_RATE  # the wheel already slows faster than the car
     fast = onset & ~in_control & ~rising & (ahead < torch.clamp(target / 2, max=FAST_SLIP))
     codes = torch.where(fast, torch.full_like(codes, int(Valve.NO_CONTROL)), codes)
-    excess = p[:, -1] - p[:, -1, PARTNER]
+    return torch.where(choice == SELECT_LOW, capped_at_partner(codes, p[:, -1], 0.0), codes)
+
+
+def capped_at_partner(codes: torch.Tensor, p: torch.Tensor, hold_below_mpa: float) -> torch.Tensor:
+    """``codes (B, 4)`` for wheels that may not build above their axle partner, pressures ``p (B, 4)`` (MPa): from
+    ``hold_below_mpa`` below the partner's pressure every code but decrease becomes hold, and more than
+    ``SELECT_LOW_MARGIN_MPA`` above it the wheel decreases (select-low, and the yaw guard)."""
+    excess = p - p[:, PARTNER]
     hold = torch.where(codes == int(Valve.DECREASE), codes, torch.full_like(codes, int(Valve.HOLD)))
-    capped = torch.where(excess > SELECT_LOW_MARGIN_MPA, torch.full_like(codes, int(Valve.DECREASE)),
-                         torch.where(excess > 0, hold, codes))
-    low = choice == SELECT_LOW
-    return torch.where(low, capped, codes)
+    return torch.where(excess > SELECT_LOW_MARGIN_MPA, torch.full_like(codes, int(Valve.DECREASE)),
+                       torch.where(excess > -hold_below_mpa, hold, codes))
 
 
 def yaw_guard(window: torch.Tensor, codes: torch.Tensor, steering_ratio: float, wheelbase_m: float) -> torch.Tensor:
@@ -102,16 +107,11 @@ def yaw_guard(window: torch.Tensor, codes: torch.Tensor, steering_ratio: float, 
     to_right = (rate < -YAW_RATE_TOL) | (turned < -YAW_WINDOW_TOL)
     left = LEFT.to(window.device)[None, :]
     guarded = (to_left[:, None] & left) | (to_right[:, None] & ~left)
-    p = window[:, -1, I_P]
-    excess = p - p[:, PARTNER]
-    hold = torch.where(codes == int(Valve.DECREASE), codes, torch.full_like(codes, int(Valve.HOLD)))
-    capped = torch.where(excess > SELECT_LOW_MARGIN_MPA, torch.full_like(codes, int(Valve.DECREASE)),
-                         torch.where(excess > -YAW_HOLD_MPA, hold, codes))
-    return torch.where(guarded, capped, codes)
+    return torch.where(guarded, capped_at_partner(codes, window[:, -1, I_P], YAW_HOLD_MPA), codes)
 
 
-def valve_codes(kind: str, window: torch.Tensor, choice: torch.Tensor, steering_ratio: float = 15.5,
-                wheelbase_m: float = 2.68) -> torch.Tensor:
+def valve_codes(kind: str, window: torch.Tensor, choice: torch.Tensor, steering_ratio: float,
+                wheelbase_m: float) -> torch.Tensor:
     """The valve codes ``(B, 4)`` that choices ``(B, 4)`` mean under ``kind``, for windows ``(B, h, 18)``; the yaw
     guard of ``slip_yaw`` needs the car's steering ratio and wheelbase (m) for the kinematic yaw rate."""
     if kind == "valve":

@@ -81,9 +81,13 @@ class Actor(nn.Module):
         self.kind = net
         self.net = (WheelNet(n_in, hidden, N_VALVE_CODES) if net == "wheel"
                     else mlp(n_in, hidden, len(WHEELS) * N_VALVE_CODES))
-        last = self.net.rest[-1] if net == "wheel" else self.net[-1]
-        nn.init.zeros_(last.weight)
-        nn.init.zeros_(last.bias)
+        nn.init.zeros_(self.output_layer.weight)
+        nn.init.zeros_(self.output_layer.bias)
+
+    @property
+    def output_layer(self) -> nn.Linear:
+        """The last layer, the one the logits come out of."""
+        return self.net.rest[-1] if self.kind == "wheel" else self.net[-1]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x).view(-1, len(WHEELS), N_VALVE_CODES)

@@ -26,6 +26,7 @@ I_V = OBS_CHANNELS.index("v")
 I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
 I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
 MID = 2  #: slip target 0.10
+CAR = (15.5, 2.68)  #: the test car's steering ratio and wheelbase (m)
 
 
 def _window(slips, pressures=(5.0, 5.0, 5.0, 5.0), v=30.0, h=4):
@@ -41,7 +42,7 @@ def _window(slips, pressures=(5.0, 5.0, 5.0, 5.0), v=30.0, h=4):
 
 def test_valve_decisions_are_the_codes_themselves():
     choice = torch.tensor([[0, 1, 2, 3]])
-    assert torch.equal(valve_codes("valve", _window([(0.0,) * 4]), choice), choice)
+    assert torch.equal(valve_codes("valve", _window([(0.0,) * 4]), choice, *CAR), choice)
     with pytest.raises(ValueError, match="unknown decision kind 'codes'; known: valve, slip, slip_yaw"):
         check_kind("codes")
 
@@ -134,24 +135,24 @@ def _turning(yaw_rate, pressures, steer=0.0, h=20):
 def test_the_yaw_guard_stops_the_side_the_car_turns_towards_from_building_above_its_partner():
     ch = torch.full((1, 4), MID)
     pressures = (5.0, 4.9, 3.0, 3.0 + 2 * SELECT_LOW_MARGIN_MPA)  # fl just above fr, rr far above rl
-    straight = valve_codes("slip_yaw", _turning(0.0, pressures), ch)[0]
+    straight = valve_codes("slip_yaw", _turning(0.0, pressures), ch, *CAR)[0]
     assert (straight == Valve.INCREASE).all()  # no turning: the slip loop's own codes
-    left = valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, pressures), ch)[0]
+    left = valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, pressures), ch, *CAR)[0]
     # turning left: fl (above fr) may not build; rl, 1 MPa below rr, still may; the right wheels build on
     assert left[0] == Valve.HOLD and left[2] == Valve.INCREASE and left[1] == Valve.INCREASE == left[3]
-    right = valve_codes("slip_yaw", _turning(-2 * YAW_RATE_TOL, pressures), ch)[0]
+    right = valve_codes("slip_yaw", _turning(-2 * YAW_RATE_TOL, pressures), ch, *CAR)[0]
     # turning right: rr more than the margin above rl releases; fr, within YAW_HOLD_MPA below fl, holds
     assert right[3] == Valve.DECREASE and right[1] == Valve.HOLD
     assert right[0] == Valve.INCREASE == right[2]
-    far_below = valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, (3.0, 5.0, 3.0, 3.0)), ch)[0]
+    far_below = valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, (3.0, 5.0, 3.0, 3.0)), ch, *CAR)[0]
     assert far_below[0] == Valve.INCREASE  # more than YAW_HOLD_MPA below fr: it may still build
     # the unguarded kind does not change, nor the guarded one within both tolerances
-    assert (valve_codes("slip", _turning(2 * YAW_RATE_TOL, pressures), ch)[0] == Valve.INCREASE).all()
+    assert (valve_codes("slip", _turning(2 * YAW_RATE_TOL, pressures), ch, *CAR)[0] == Valve.INCREASE).all()
     slow = 0.8 * YAW_WINDOW_TOL / (20 * DT_CONTROL)  # turning this slowly, the window's heading change stays inside
-    assert (valve_codes("slip_yaw", _turning(slow, pressures), ch)[0] == Valve.INCREASE).all()
+    assert (valve_codes("slip_yaw", _turning(slow, pressures), ch, *CAR)[0] == Valve.INCREASE).all()
     # below the rate tolerance, but held for the whole 0.4 s window: the heading change trips the guard
     drift = 1.5 * YAW_WINDOW_TOL / (20 * DT_CONTROL)
-    assert drift < YAW_RATE_TOL and valve_codes("slip_yaw", _turning(drift, pressures), ch)[0, 0] == Valve.HOLD
+    assert drift < YAW_RATE_TOL and valve_codes("slip_yaw", _turning(drift, pressures), ch, *CAR)[0, 0] == Valve.HOLD
 
 
 def test_the_yaw_guard_leaves_a_car_alone_that_turns_as_its_steering_asks():
@@ -161,12 +162,12 @@ def test_the_yaw_guard_leaves_a_car_alone_that_turns_as_its_steering_asks():
     pressures = (5.0, 4.9, 3.0, 3.0)
     steer = 0.5  # rad at the steering wheel
     v = 30.0 / 3.6
-    yaw = v * math.tan(steer / 15.5) / 2.68  # the kinematic yaw rate (rad/s)
-    curve = valve_codes("slip_yaw", _turning(yaw, pressures, steer=steer), ch, 15.5, 2.68)[0]
+    yaw = v * math.tan(steer / CAR[0]) / CAR[1]  # the kinematic yaw rate (rad/s)
+    curve = valve_codes("slip_yaw", _turning(yaw, pressures, steer=steer), ch, *CAR)[0]
     assert (curve == Valve.INCREASE).all()
-    assert valve_codes("slip_yaw", _turning(yaw, pressures), ch, 15.5, 2.68)[0, 0] == Valve.HOLD
+    assert valve_codes("slip_yaw", _turning(yaw, pressures), ch, *CAR)[0, 0] == Valve.HOLD
     # another car (a longer steering ratio) reads the same curve as turning too much
-    assert valve_codes("slip_yaw", _turning(yaw, pressures, steer=steer), ch, 25.0, 2.68)[0, 0] == Valve.HOLD
+    assert valve_codes("slip_yaw", _turning(yaw, pressures, steer=steer), ch, 25.0, CAR[1])[0, 0] == Valve.HOLD
 
 
 def test_with_the_yaw_guard_one_slip_target_brakes_split_friction_straight_and_as_short_as_abs():

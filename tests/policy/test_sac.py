@@ -88,7 +88,7 @@ def test_bandit_learns_the_one_rewarded_joint_action(net):
 def test_temperature_moves_towards_the_target_entropy(fraction, rises):
     torch.manual_seed(3)
     agent = SAC(S, SACParams(hidden=(16,), lr=1e-2, target_entropy_fraction=fraction, init_alpha=0.1))
-    agent.actor.net[-1].reset_parameters()  # a new actor is exactly uniform (nets.Actor): make it near-uniform
+    agent.actor.output_layer.reset_parameters()  # a new actor is exactly uniform (nets.Actor): make it near-uniform
     _, logp = agent.policy(_states(1, 0))
     entropy = float(-(logp.exp() * logp).sum())
     assert 0.01 * math.log(256) < entropy < 0.999 * math.log(256)  # a fresh, near-uniform policy: between both
