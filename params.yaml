@@ -65,11 +65,13 @@ policy:
   iterations: 9000             # model steps of the whole batch (one SAC update each after the warm-up)
   updates_per_iteration: 1
   n_step: 1                    # rewards summed per critic target (1 = the paper's one-step SAC)
+  decision_steps: 10           # roll-outs hold each sampled choice 10 steps (0.2 s), one transition (paper: 1)
   decisions: slip_yaw          # a choice is a per-wheel slip target turned into valve codes, yaw-guarded (paper: valve)
   aug_mode: scale              # speed augmentation scales v and w together: slip-preserving (paper: shift)
   input_scales: floored        # policy input std floored at physical scales: curves stay a few units (paper: data)
   heading_weight: 60.0         # reward: - w * max(0, |heading error| - tol) (rad) beside the contract's (paper: 0)
-  heading_tolerance_deg: 0.5   # the heading error that term leaves free
+  heading_tolerance_deg: 0.75  # the heading error that term leaves free (paper: no term)
+  slip_band: [0.05, 0.3]       # the training reward's slip band (contract, paper: [0.1, 0.2])
   heading_input: true          # the policy also sees that heading error, integrated since brake onset (paper: no)
   recorded_share: 0.0          # share of each SAC batch from the recorded braking steps (valve decisions only)
   warmup_iterations: 50        # uniform random valve codes first
@@ -80,16 +82,16 @@ policy:
   eval_every: 750              # iterations per logged window (and simulator check)
   hidden: [256, 256]           # actor and critics FC(256, 256)
   net: joint                   # joint: one MLP over the state (paper); wheel: one network shared by the 4 wheels
-  gamma: 0.95                  # paper 0.99: Q needs ~5x more updates than 10 CPU minutes allow
+  gamma: 0.99                  # per 20 ms step: 0.90 per held decision, ~2 s seen (a stop takes 1.2-3 s)
   tau: 0.02                    # paper 0.005 (paper profile)
   lr: 0.0003
   batch: 256
   target_entropy_fraction: 0.3 # target entropy = fraction * log(256)
-  init_alpha: 0.02
+  init_alpha: 0.2              # a held decision sums 10 steps of reward: the temperature starts 10x higher
   steering_ratio: 15.5         # N_s of the car (reward's expected yaw rate)
   wheelbase_m: 2.68
   check_speed_kmh: 40.0        # simulator check: the 3 in-distribution scenarios at this speed
-  check_seeds: [1, 2]
+  check_seeds: [1, 2, 3, 4, 5]  # noise seeds of the check: the worst of 5 runs, as the ABS bar counts
   output: sim                  # the policy written to data/policy: best simulator check (sim) or model return
   model_sample: false
   device: auto

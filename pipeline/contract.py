@@ -122,15 +122,16 @@ def expected_yaw_rate(v_kmh: np.ndarray, steer_rad: np.ndarray, steering_ratio: 
 
 def reward_terms(v_kmh: np.ndarray, yaw_rate: np.ndarray, steer: np.ndarray, w_kmh: np.ndarray,
                  steering_ratio: float, wheelbase_m: float, betas: tuple[float, float, float] = REWARD_BETAS,
-                 v_eps_kmh: float = 1.0) -> dict[str, np.ndarray]:
+                 v_eps_kmh: float = 1.0, band: tuple[float, float] = SLIP_BAND) -> dict[str, np.ndarray]:
     """The paper's reward (eq. r_def) split into its three terms, all evaluated at t+1.
 
     Returns ``speed`` (−b1·v), ``yaw`` (−b2·|yaw_rate − yaw_rate_exp|), ``slip`` (−b3·#wheels outside the band)
-    and ``total``. Inputs in contract units (km/h, rad/s, rad).
+    and ``total``. Inputs in contract units (km/h, rad/s, rad). ``band``: the slip band (the contract's
+    ``SLIP_BAND``; the default profile trains with its own, ``policy.slip_band``).
     """
     b1, b2, b3 = betas
     eta = slip_ratio(v_kmh, w_kmh, v_eps_kmh)
-    lo, hi = SLIP_BAND
+    lo, hi = band
     outside = ((eta < lo) | (eta > hi)).sum(axis=-1)
     speed = -b1 * np.asarray(v_kmh, dtype=np.float64)
     yaw = -b2 * np.abs(np.asarray(yaw_rate) - expected_yaw_rate(v_kmh, steer, steering_ratio, wheelbase_m))

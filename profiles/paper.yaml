@@ -16,9 +16,12 @@ policy:
   h_max: 500
   gamma: 0.99
   tau: 0.005
+  init_alpha: 0.02
+  decision_steps: 1     # a new choice every 20 ms step
   recorded_share: 0.0   # the paper's Algorithm 1 trains on model roll-outs only
   decisions: valve      # the paper's action: the four valve codes per wheel
   aug_mode: shift       # v_aug added to v and w
   input_scales: data    # the training data's mean/std
   heading_weight: 0.0   # the contract's reward only
+  slip_band: [0.1, 0.2] # the contract's slip band
   heading_input: false  # the paper's state: the h-step window

@@ -14,7 +14,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pipeline.contract import DT_CONTROL, OBS_CHANNELS, WHEEL_SPEED_CHANNELS, expected_yaw_rate, reward_terms
+from pipeline.contract import (
+    DT_CONTROL,
+    OBS_CHANNELS,
+    SLIP_BAND,
+    WHEEL_SPEED_CHANNELS,
+    expected_yaw_rate,
+    reward_terms,
+)
 from pipeline.dynamics.env import BRAKING_N
 from pipeline.policy.act import Policy, PolicyController
 from pipeline.sim.controllers import Controller, make_controller
@@ -36,6 +43,7 @@ class SimCheck:
     scenarios: tuple[str, ...] = IN_DISTRIBUTION
     heading_weight: float = 0.0  #: the training reward's heading term (``reward.Heading``), for ``sim.objective``
     heading_tolerance_deg: float = 0.0
+    slip_band: tuple[float, float] = SLIP_BAND  #: the training reward's slip band, for ``sim.objective``
 
     def run(self, controller: Controller) -> dict[str, float]:
         """``sim.distance_<surface>`` (m), ``sim.deviation_max`` (deg), ``sim.lockup_share``, ``sim.lock_time``
@@ -55,17 +63,18 @@ class SimCheck:
                 "sim.lock_time": float(np.mean([m.lock_time_s for m in ms])),
                 "sim.return": float(np.mean([episode_return(trace, i) for i in range(len(specs))])),
                 "sim.objective": float(np.mean([episode_return(trace, i, self.heading_weight,
-                                                               math.radians(self.heading_tolerance_deg))
-                                                for i in range(len(specs))])),
+                                                               math.radians(self.heading_tolerance_deg),
+                                                               self.slip_band) for i in range(len(specs))])),
                 "sim.score": rel + lock + max(0.0, dev - 1.0)}
         return out
 
     @classmethod
     def of(cls, cfg: PolicyConfig) -> SimCheck:
-        """The check a policy configuration asks for: its speed and seeds, its training reward's heading term."""
+        """The check a policy configuration asks for: its speed and seeds, its training reward's heading term and
+        slip band."""
         t = cfg.train
         return cls(cfg.check_speed_kmh, tuple(cfg.check_seeds), heading_weight=t.heading_weight,
-                   heading_tolerance_deg=t.heading_tolerance_deg)
+                   heading_tolerance_deg=t.heading_tolerance_deg, slip_band=tuple(t.slip_band))
 
     def policy(self, policy: Policy) -> dict[str, float]:
         return self.run(PolicyController(policy))
@@ -94,18 +103,21 @@ def target(scores: dict[str, dict[str, float]], policy: str = "policy",
 
 def bar_score(rec: dict[str, float], ref: dict[str, float], max_deviation_deg: float = 1.5) -> float:
     """The ABS bar (``pipeline/evaluate/bar.py``) as one number on the check's records (lower is better): the
-    worst distance ratio to the reference ``ref`` (``abs``'s check) over the surfaces, plus the lock-up share, plus
-    every degree of deviation beyond ``max_deviation_deg``. Below 1.05 with no penalty: the bar holds on the
+    worst distance ratio to the reference ``ref`` (``abs``'s check) over the surfaces; a run with a lock-up or a
+    deviation beyond ``max_deviation_deg`` breaks the bar, whatever the distance, so each adds 1 (as much as
+    doubling the distance) plus the lock-up share and every degree beyond. Below 1.05: the bar holds on the
     check; the selection criterion that weighs each surface by ``abs``, not by the friction limit."""
     surfaces = [k for k in ref if k.startswith("sim.distance_")]
     worst = max(rec[k] / ref[k] for k in surfaces)
-    return worst + rec["sim.lockup_share"] + max(0.0, rec["sim.deviation_max"] - max_deviation_deg)
+    lock, over = rec["sim.lockup_share"], rec["sim.deviation_max"] - max_deviation_deg
+    return worst + (1.0 + lock if lock > 0 else 0.0) + (1.0 + over if over > 0 else 0.0)
 
 
-def episode_return(trace: Trace, i: int, heading_weight: float = 0.0, heading_tolerance_rad: float = 0.0) -> float:
-    """The contract's reward of episode ``i`` summed over the 50 Hz steps from brake onset until standstill, plus
-    ``-heading_weight * max(0, |psi| - tolerance)`` per step (``psi`` the heading error integrated from the brake
-    onset, rad: ``reward.Heading``)."""
+def episode_return(trace: Trace, i: int, heading_weight: float = 0.0, heading_tolerance_rad: float = 0.0,
+                   slip_band: tuple[float, float] = SLIP_BAND) -> float:
+    """The contract's reward of episode ``i`` (with slip band ``slip_band``) summed over the 50 Hz steps from brake
+    onset until standstill, plus ``-heading_weight * max(0, |psi| - tolerance)`` per step (``psi`` the heading
+    error integrated from the brake onset, rad: ``reward.Heading``)."""
     car = trace.sim_config.car
     obs = trace.frames[i, :trace.n_frames[i]:2]  # 100 Hz frames -> the 50 Hz control grid
     col = {c: obs[:, OBS_CHANNELS.index(c)] for c in ("v", "yaw_rate", "steer", "f_brake")}
@@ -115,7 +127,7 @@ def episode_return(trace: Trace, i: int, heading_weight: float = 0.0, heading_to
     nxt = slice(onset + 1, end + 1)
     w = np.stack([obs[nxt, OBS_CHANNELS.index(c)] for c in WHEEL_SPEED_CHANNELS], axis=1)
     r = reward_terms(col["v"][nxt], col["yaw_rate"][nxt], col["steer"][nxt], w, car.steering_ratio,
-                     car.wheelbase_m)
+                     car.wheelbase_m, band=slip_band)
     yaw_err = col["yaw_rate"] - expected_yaw_rate(col["v"], col["steer"], car.steering_ratio, car.wheelbase_m)
     psi = np.cumsum(yaw_err[nxt]) * DT_CONTROL  # after each step from the brake onset on (reward.Heading)
     return float(r["total"].sum() - heading_weight * np.clip(np.abs(psi) - heading_tolerance_rad, 0.0, None).sum())

@@ -57,12 +57,14 @@ class Heading:
 
 
 def reward_terms(obs_next: torch.Tensor, steering_ratio: float, wheelbase_m: float,
-                 betas: tuple[float, float, float] = REWARD_BETAS, v_eps_kmh: float = 1.0) -> dict[str, torch.Tensor]:
-    """Speed, yaw and slip-band terms and their sum for next observations ``(B, 18)`` (contract units)."""
+                 betas: tuple[float, float, float] = REWARD_BETAS, v_eps_kmh: float = 1.0,
+                 band: tuple[float, float] = SLIP_BAND) -> dict[str, torch.Tensor]:
+    """Speed, yaw and slip-band terms and their sum for next observations ``(B, 18)`` (contract units); ``band``
+    the slip band (the contract's by default)."""
     b1, b2, b3 = betas
     v = obs_next[:, I_V]
     eta = slip(obs_next, v_eps_kmh)
-    lo, hi = SLIP_BAND
+    lo, hi = band
     outside = ((eta < lo) | (eta > hi)).sum(-1).float()
     yaw_err = yaw_error(obs_next, steering_ratio, wheelbase_m)
     terms = {"speed": -b1 * v, "yaw": -b2 * yaw_err.abs(), "slip": -b3 * outside}

@@ -2,11 +2,12 @@
 
 ``envs`` episodes run in the model environment at once. Each starts from an h-step window of recorded data
 and gets its own speed augmentation ``v_aug ~ U[l_aug, h_aug]`` (added to v and w of the states the policy sees
-and stores; the model and the reward work at the recorded speeds). Each step: act, step the model, compute
-the contract's reward on the predicted observation, store ``(s_aug, a, r, s'_aug, terminal)`` (rewards summed
-over ``n_step`` steps), update SAC on a batch of which ``recorded_share`` comes from the recorded braking steps
-(``recorded.py``) and the rest from the replay buffer;
-finished episodes (standstill, or ``h_max`` steps: a truncation, bootstrapped) restart.
+and stores; the model and the reward work at the recorded speeds). Each step: act, step the model, compute the
+training reward on the predicted observation (the contract's terms with the profile's slip band, plus its heading
+term; the contract's own reward is logged beside it as ``reward_paper``), store ``(s_aug, a, r, s'_aug,
+terminal)`` (rewards summed over ``n_step`` steps), update SAC on a batch of which ``recorded_share`` comes from
+the recorded braking steps (``recorded.py``) and the rest from the replay buffer; finished episodes (standstill,
+or ``h_max`` steps: a truncation, bootstrapped) restart.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 
 import torch
 
-from pipeline.contract import WHEELS
+from pipeline.contract import SLIP_BAND, WHEELS
 from pipeline.dynamics.data import EpisodeSet
 from pipeline.dynamics.env import ModelEnv
 from pipeline.policy.act import Policy
@@ -51,6 +52,8 @@ class PolicyTrainParams:
     heading_weight: float = 0.0  #: per rad of heading error beyond the tolerance, added to the contract's reward
     heading_tolerance_deg: float = 0.0  #: heading error the term leaves free (``reward.Heading``)
     heading_input: bool = False  #: the policy also sees that heading error (``features.state_features``)
+    slip_band: tuple[float, float] = SLIP_BAND  #: the slip band of the training reward (contract: 0.1-0.2)
+    decision_steps: int = 1  #: control steps a sampled choice is held in the roll-outs (1: a new one every step)
     seed: int = 0
 
 
@@ -75,7 +78,10 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     policy = Policy(agent.actor, *input_scales(norm["obs_mean"], norm["obs_std"], p.input_scales), h, p.decisions,
                     p.heading_input, steering_ratio, wheelbase_m)
     buf = ReplayBuffer(p.buffer, state_dim(h, p.heading_input), env.device)
-    nstep = NStep(p.n_step, sp.gamma)
+    # a held choice is one transition over its steps: the critic values holding it, not one 20 ms step of it
+    nstep = NStep(p.n_step * p.decision_steps, sp.gamma)
+    since = torch.zeros(env.b, dtype=torch.long, device=env.device)  # steps since each episode's last choice
+    u = torch.zeros(env.b, len(WHEELS), dtype=torch.long, device=env.device)  # the choices being held
 
     def v_aug(n: int) -> torch.Tensor:
         return p.aug_low_kmh + (p.aug_high_kmh - p.aug_low_kmh) * torch.rand(n, generator=gen, device=env.device)
@@ -83,9 +89,9 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     n_rec = round(p.recorded_share * sp.batch)
     if n_rec and recorded is None:
         raise ValueError("recorded_share > 0 needs the recorded episodes (train_policy(..., recorded=...))")
-    if n_rec and (p.decisions != "valve" or p.heading_weight):
-        raise ValueError("recorded_share > 0 needs decisions 'valve' and heading_weight 0: recorded valve codes are "
-                         "not slip choices, and the recorded returns hold the contract's reward only")
+    if n_rec and (p.decisions != "valve" or p.heading_weight or tuple(p.slip_band) != SLIP_BAND):
+        raise ValueError("recorded_share > 0 needs decisions 'valve', heading_weight 0 and the contract's slip band: "
+                         "recorded valve codes are not slip choices, and the recorded returns hold its reward only")
     steps = RecordedTransitions(recorded, h, steering_ratio, wheelbase_m, p.n_step, sp.gamma,
                                 device=env.device) if n_rec else None
 
@@ -106,18 +112,22 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     for it in tqdm(range(p.iterations), desc="sac", unit="it", disable=not progress):
         s = policy.state(augment(window, aug, p.aug_mode), heading.psi)
         if it < p.warmup_iterations:
-            u = torch.randint(0, 4, (env.b, len(WHEELS)), generator=gen, device=env.device)
+            new = torch.randint(0, 4, (env.b, len(WHEELS)), generator=gen, device=env.device)
         else:
-            u = agent.act(s, gen=gen)
+            new = agent.act(s, gen=gen)
+        decide = since % p.decision_steps == 0
+        u = torch.where(decide[:, None], new, u)
+        since += 1
         window2, term, trunc = env.step(policy.codes(window, u))
-        terms = reward_terms(window2[:, -1], steering_ratio, wheelbase_m)
-        terms["paper"] = terms["total"]
+        terms = reward_terms(window2[:, -1], steering_ratio, wheelbase_m, band=p.slip_band)
+        terms["paper"] = reward_terms(window2[:, -1], steering_ratio, wheelbase_m)["total"]  # the contract's
         terms["heading"] = heading.step(window2[:, -1])
-        terms["total"] = terms["paper"] + terms["heading"]
+        terms["total"] = terms["total"] + terms["heading"]
         s2 = policy.state(augment(window2, aug, p.aug_mode), heading.psi)
-        a = u[:, 0] + 4 * u[:, 1] + 16 * u[:, 2] + 64 * u[:, 3]
+        a = torch.where(decide, u[:, 0] + 4 * u[:, 1] + 16 * u[:, 2] + 64 * u[:, 3], -1)  # -1: inside a hold
         if (done_steps := nstep.push(s, a, terms["total"], s2, term, trunc)) is not None:
-            buf.add(*done_steps)
+            keep = done_steps[1] >= 0
+            buf.add(*(x[keep] for x in done_steps))
         ep_ret += terms["total"]
         for k in ep_terms:
             ep_terms[k] += terms[k]
@@ -130,6 +140,7 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
             for v in ep_terms.values():
                 v[done] = 0.0
             heading.reset(done)
+            since[done] = 0
             window2 = env.reset(done)
             aug[done] = v_aug(len(done))
         window = window2

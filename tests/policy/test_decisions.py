@@ -68,11 +68,33 @@ def test_the_driver_builds_only_at_the_start_of_a_stop():
     """Code 3 only while the window still shows the pedal before the stop: 0.4 s into braking a wheel below its
     target is rebuilt by the inlet valve, however long ago its last dump left the window."""
     ch = torch.full((1, 4), MID)
-    w = _window([(0.02,) * 4])
+    w = _building(_window([(0.02,) * 4]))
     w[0, 1:, OBS_CHANNELS.index("f_brake")] = 500.0
     assert (slip_codes(w, ch)[0] == Valve.NO_CONTROL).all()
     w[0, 0, OBS_CHANNELS.index("f_brake")] = 500.0
     assert (slip_codes(w, ch)[0] == Valve.INCREASE).all()
+
+
+def _building(w, mpa_per_step=1.0):
+    """``w`` with every wheel's pressure rising by ``mpa_per_step`` each step: the driver's build-up (code 3)."""
+    w[..., I_P] = mpa_per_step * (1.0 + torch.arange(w.shape[1], dtype=torch.float32))[None, :, None]
+    return w
+
+
+def test_a_wheel_the_loop_has_held_is_not_handed_back_to_the_driver():
+    """Measured (bench/RESULTS.md): a policy held its low-friction wheel at 2.8 MPa for 0.1 s at slip 0.06, then
+    chose the 0.14 target; the window's oldest sample was still before the stop, so the driver's build-up (code 3)
+    came back, put 5.5 MPa on the wheel and locked it. A braking step whose pressure did not move (a hold, within
+    the sensor's noise) means the wheel is in control: from then on it is rebuilt by the inlet valve."""
+    top = torch.full((1, 4), 3)  # target 0.14: at slip 0.04 every wheel is below its fast-build slip
+    w = _building(_window([(0.04,) * 4]))
+    w[0, 1:, OBS_CHANNELS.index("f_brake")] = 500.0
+    assert (slip_codes(w, top)[0] == Valve.NO_CONTROL).all()  # building all along: the driver's build-up
+    w[0, 2:, I_P] = w[0, 1, I_P] + 0.05  # then held for two steps (0.05 MPa: sensor noise)
+    assert (slip_codes(w, top)[0] == Valve.INCREASE).all()
+    w[0, :2, OBS_CHANNELS.index("f_brake")] = 0.0  # flat only before the pedal, building since: no hold
+    w[0, :, I_P] = torch.tensor([0.0, 0.0, 1.0, 2.0])[:, None]
+    assert (slip_codes(w, top)[0] == Valve.NO_CONTROL).all()
 
 
 def test_the_driver_stops_building_once_the_wheel_slips_faster():

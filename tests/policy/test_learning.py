@@ -29,7 +29,7 @@ HIDDEN = (64, 64)
 ITERATIONS = 1000
 #: physical input scales (no data needed): every channel's std is its floor (``features.STD_FLOOR``)
 MEAN, STD = input_scales(torch.zeros(18), torch.full((18,), 1e-3), "floored")
-REWARD = {"heading_weight": 60.0, "heading_tolerance_deg": 0.5}  #: params.yaml's heading term
+REWARD = {"heading_weight": 60.0, "heading_tolerance_deg": 0.75, "slip_band": (0.05, 0.3)}  #: params.yaml's
 CHECK = SimCheck(40.0, (1, 2), (SCENARIO,), **REWARD)
 
 
@@ -57,8 +57,8 @@ def short_run(seed: int) -> dict[str, float]:
     for more seeds)."""
     p = PolicyTrainParams(envs=16, iterations=ITERATIONS, warmup_iterations=50, eval_every=ITERATIONS,
                           buffer=100_000, aug_low_kmh=0.0, aug_high_kmh=0.0, decisions="slip_yaw", aug_mode="scale",
-                          input_scales="floored", heading_input=True, seed=seed, **REWARD)
-    sp = SACParams(hidden=HIDDEN, gamma=0.95, tau=0.02, batch=128, init_alpha=0.02)
+                          input_scales="floored", heading_input=True, decision_steps=10, seed=seed, **REWARD)
+    sp = SACParams(hidden=HIDDEN, gamma=0.99, tau=0.02, batch=128, init_alpha=0.2)
     env = SimWindowEnv(p.envs, H, p.h_max, seed=seed, scenarios=(SCENARIO,))
     _, recs = train_policy(env, {"obs_mean": MEAN, "obs_std": STD}, 15.5, 2.68, p, sp, CHECK.policy,
                            progress=False)

@@ -10,7 +10,8 @@ from pipeline.dynamics.env import ModelEnv
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.train import TrainParams, train
 from pipeline.policy.act import Policy
-from pipeline.policy.check import SimCheck, target
+from pipeline.policy.buffer import ReplayBuffer
+from pipeline.policy.check import SimCheck, bar_score, target
 from pipeline.policy.features import state_dim
 from pipeline.policy.model_check import controller_act, model_returns
 from pipeline.policy.nets import Actor
@@ -29,7 +30,7 @@ def model(episodes, norm):
 
 
 @pytest.mark.parametrize("design", [{}, {"decisions": "slip", "aug_mode": "scale", "input_scales": "floored",
-                                         "heading_weight": 5.0}])
+                                         "heading_weight": 5.0, "slip_band": (0.05, 0.3)}])
 def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episodes, design):
     env = ModelEnv(model, episodes[0], 20, 8, h_max=30, braking_starts=True)
     seen = []
@@ -47,11 +48,44 @@ def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episode
     assert all(c.shape == (2, 4) and ((c >= 0) & (c <= 3)).all() for c in seen)
     for r in recs:
         assert {"critic_loss", "actor_loss", "alpha", "entropy", "return", "length"} <= set(r)
-        # the paper's reward is logged beside the training reward; they differ by the heading term only
-        assert r["reward_paper"] == pytest.approx(r["reward_speed"] + r["reward_yaw"] + r["reward_slip"], abs=1e-3)
-        assert r["return"] == pytest.approx(r["reward_paper"] + r["reward_heading"], abs=1e-3)
+        # the training reward is its terms; the paper's is logged beside it: the same terms with the contract's
+        # slip band [0.1, 0.2], which counts every wheel outside [0.05, 0.3] as outside too, and no heading term
+        terms = r["reward_speed"] + r["reward_yaw"] + r["reward_slip"]
+        assert r["return"] == pytest.approx(terms + r["reward_heading"], abs=1e-3)
+        if design:
+            assert r["reward_paper"] <= terms + 1e-3
+        else:
+            assert r["reward_paper"] == pytest.approx(terms, abs=1e-3)
         assert 1 <= r["length"] <= 30 and r["reward_speed"] < 0 and r["reward_slip"] <= 0
         assert (r["reward_heading"] < 0) == bool(design)
+
+
+def test_a_held_choice_stays_for_its_steps_and_is_one_transition(model, episodes, monkeypatch):
+    """``decision_steps``: the roll-outs keep each sampled choice for that many control steps (with valve decisions
+    the codes on the bus are the choices, so they change only at a decision), and each hold is stored once, as one
+    transition whose reward is the hold's discounted sum, not once per 20 ms step."""
+    env = ModelEnv(model, episodes[0], 20, 8, h_max=30, braking_starts=True)
+    applied, step = [], env.step
+
+    def spy(u):
+        applied.append((env.steps.clone(), u.clone()))
+        return step(u)
+
+    monkeypatch.setattr(env, "step", spy)
+    stored = []
+    add = ReplayBuffer.add
+    monkeypatch.setattr(ReplayBuffer, "add", lambda self, s, *rest: (stored.append(len(s)), add(self, s, *rest)))
+    k = 5
+    train_policy(env, {"obs_mean": model.obs_mean, "obs_std": model.obs_std}, 15.5, 2.68,
+                 PolicyTrainParams(envs=8, iterations=60, warmup_iterations=10, h_max=30, eval_every=60, buffer=1024,
+                                   decision_steps=k), SACParams(hidden=(16,), batch=16), progress=False)
+    pairs = list(zip(applied[:-1], applied[1:], strict=True))
+    for (steps, u), (steps_next, u_next) in pairs:
+        inside = (steps_next % k != 0) & (steps_next == steps + 1)  # the same episode, inside a hold
+        assert torch.equal(u_next[inside], u[inside])
+    assert any((u_next != u).any() for (_, u), (_, u_next) in pairs)  # and it does choose
+    holds = sum(int((steps % k == 0).sum()) for steps, _ in applied)
+    assert holds - 8 <= sum(stored) <= holds < 8 * 60 / 2  # one per hold; the 8 last ones may still be open
 
 
 def test_best_tracker_keeps_frozen_copies_by_each_criterion():
@@ -85,6 +119,23 @@ def test_sim_check_scores_abs_above_the_locking_controllers():
     assert none["sim.return"] < rule["sim.return"] < 0
     high = SimCheck(seeds=(1,), scenarios=("high_adhesion_straight",))
     assert high.baseline("no_control")["sim.return"] < high.baseline("abs")["sim.return"]
+
+
+def test_the_bar_score_never_trades_a_broken_bar_for_distance():
+    """The window selection's number (``check.bar_score``): the worst distance ratio to abs; a lock-up or a
+    deviation beyond 1.5 deg in any checked run costs more than any distance gain, so a window that meets the bar
+    on the check is always chosen over one that breaks it by 0.01 deg or one lock-up."""
+    ref = {"sim.distance_high": 7.0, "sim.distance_low": 16.0}
+
+    def rec(high, low, dev=1.0, lock=0.0):
+        return {"sim.distance_high": high, "sim.distance_low": low, "sim.deviation_max": dev,
+                "sim.lockup_share": lock}
+
+    meets = bar_score(rec(7.35, 16.8), ref)  # 5 % long on both: within the bar
+    assert meets == pytest.approx(1.05)
+    assert bar_score(rec(6.3, 14.4, dev=1.51), ref) > meets  # 10 % shorter, 0.01 deg over the bar
+    assert bar_score(rec(6.3, 14.4, lock=1 / 15), ref) > meets  # one locked run of 15
+    assert bar_score(rec(6.3, 14.4, dev=3.0), ref) > bar_score(rec(6.3, 14.4, dev=2.0), ref)  # worse: ranked
 
 
 def test_target_says_per_surface_whether_the_policy_stops_shorter_than_every_baseline():
@@ -124,17 +175,18 @@ def test_policy_params_are_validated_and_profiles_apply():
     assert (paper.sac.gamma, paper.sac.tau, len(paper.seeds)) == (0.99, 0.005, 5)
     # the default profile's policy design departs from the paper's (bench/RESULTS.md); the paper profile keeps it
     t, pt = cfg.train, paper.train
-    assert (t.decisions, t.aug_mode, t.input_scales, t.heading_weight > 0, t.heading_input) == \
-        ("slip_yaw", "scale", "floored", True, True)
-    assert (pt.decisions, pt.aug_mode, pt.input_scales, pt.heading_weight, pt.recorded_share, pt.heading_input) == \
-        ("valve", "shift", "data", 0.0, 0.0, False)
+    assert (t.decisions, t.aug_mode, t.input_scales, t.heading_weight > 0, t.heading_input, t.slip_band) == \
+        ("slip_yaw", "scale", "floored", True, True, (0.05, 0.3))
+    assert (pt.decisions, pt.aug_mode, pt.input_scales, pt.heading_weight, pt.recorded_share, pt.heading_input,
+            pt.slip_band) == ("valve", "shift", "data", 0.0, 0.0, False, (0.1, 0.2))
     for bad, msg in (({"flux": 1}, "flux"), ({"decisions": "pedal"}, "decisions: 'pedal' is not one of"),
                      ({"aug_mode": "add"}, "aug_mode"), ({"input_scales": "raw"}, "input_scales"),
                      ({"recorded_share": 0.5}, "needs decisions: valve"), ({"output": "best"}, "output"),
                      ({"net": "wheel"}, "heading_input needs net: joint"),
                      ({"seeds": []}, "seed"),
                      ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"), ({"n_step": 0}, "n_step >= 1"),
-                     ({"recorded_share": 1.0}, "recorded_share"), ({"net": "graph"}, "net one of")):
+                     ({"recorded_share": 1.0}, "recorded_share"), ({"net": "graph"}, "net one of"),
+                     ({"slip_band": [0.3, 0.05]}, "slip_band: need"), ({"slip_band": [0.1]}, "slip_band: need")):
         with pytest.raises(ValueError, match=msg):
             policy_config({"policy": {**base["policy"], **bad}})
 
