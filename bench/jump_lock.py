@@ -35,6 +35,7 @@ class CapAfter(Controller):
         self.k, self.cap, self.inner = k, cap_mpa, make_controller("abs")
 
     def reset(self, seeds: np.ndarray) -> None:
+        super().reset(seeds)
         self.inner.reset(seeds)
         self.braking = np.zeros(len(seeds), dtype=int)
 

@@ -212,16 +212,18 @@ def policy_config(params: dict) -> PolicyConfig:
             raise ValueError(f"params policy.{key}: {value!r} is not one of {', '.join(known)}")
     if t.heading_input and cfg.sac.net != "joint":
         raise ValueError("params policy.heading_input needs net: joint (the wheel network's views are per step)")
-    if t.recorded_share and (t.decisions != "valve" or t.heading_weight or tuple(t.slip_band) != SLIP_BAND):
-        raise ValueError("params policy.recorded_share > 0 needs decisions: valve, heading_weight: 0 and the "
-                         "contract's slip_band (recorded valve codes are not slip choices; recorded returns hold the "
-                         "contract's reward only)")
+    if t.recorded_share and (t.decisions != "valve" or t.heading_weight or tuple(t.slip_band) != SLIP_BAND
+                             or t.decision_steps != 1):
+        raise ValueError("params policy.recorded_share > 0 needs decisions: valve, heading_weight: 0, the "
+                         "contract's slip_band and decision_steps: 1 (recorded valve codes are not slip choices, "
+                         "recorded steps last one cycle, recorded returns hold the contract's reward only)")
     if len(t.slip_band) != 2 or not 0.0 <= t.slip_band[0] < t.slip_band[1]:
         raise ValueError(f"params policy.slip_band: need [low, high] with 0 <= low < high, got {list(t.slip_band)}")
     if t.iterations < 1 or t.envs < 1 or t.n_step < 1 or t.decision_steps < 1 or t.aug_low_kmh > t.aug_high_kmh \
-            or not 0.0 <= t.recorded_share < 1.0:
+            or not 0.0 <= t.recorded_share < 1.0 or t.warmup_iterations < t.n_step * t.decision_steps:
         raise ValueError("params policy: need iterations >= 1, envs >= 1, n_step >= 1, decision_steps >= 1, "
-                         "aug_low_kmh <= aug_high_kmh and 0 <= recorded_share < 1")
+                         "aug_low_kmh <= aug_high_kmh, 0 <= recorded_share < 1 and warmup_iterations >= n_step x "
+                         "decision_steps (the first update needs a complete transition)")
     return cfg
 
 

@@ -49,7 +49,8 @@ class SimCheck:
         """``sim.distance_<surface>`` (m), ``sim.deviation_max`` (deg), ``sim.lockup_share``, ``sim.lock_time``
         (s, mean per episode), ``sim.return`` (the contract's reward summed from brake onset to standstill on the
         measured 50 Hz observations, mean per episode: the number the model return estimates), ``sim.objective``
-        (the same with the training reward's heading term: what SAC maximises) and ``sim.score``."""
+        (the training reward: the same terms with its slip band, plus its heading term: what SAC maximises) and
+        ``sim.score``."""
         specs = [make_episode(n, self.speed_kmh, seed=s) for n in self.scenarios for s in self.seeds]
         trace = run_episodes(specs, controller)
         ms = trace.all_metrics()

@@ -12,9 +12,10 @@ exports (TorchScript, ONNX) all compute the same codes from the same window. Per
 - ``ahead > target + BAND_HIGH`` → decrease (2); ``ahead > target - BAND_LOW`` → hold (0); else increase (1);
 - during the driver's initial build-up only — the window's oldest sample is not yet braking (pedal force below
   ``ONSET_N``: the first 0.4 s of a stop), the wheel has not been in control (no slip above ``target +
-  BAND_HIGH``, no pressure decrease and no held step while braking — pressure unchanged within ``HELD_MPA`` — in
-  the window), ``ahead < min(FAST_SLIP, target / 2)`` and the slip did not
-  rise by more than ``FAST_RATE`` over the last step (a wheel on wet basalt locks from one more code 3) — no control
+  BAND_HIGH``, no pressure decrease and no held step while braking — pressure unchanged within ``HELD_MPA`` at a
+  slip above ``HELD_SLIP``, where the slip loop holds, not select-low's cap during the build-up — in the
+  window), ``ahead < min(FAST_SLIP, target / 2)`` and the slip did not rise by more than ``FAST_RATE`` over the
+  last step (a wheel on wet basalt locks from one more code 3) — no control
   (3), the driver's fast build-up (code 3 after a dump would re-apply the master pressure in one cycle and relock
   the wheel: measured in ``bench/RESULTS.md``);
 - select-low: the wheel tracks the middle target, but holds when its pressure is above the other wheel's on the
@@ -54,7 +55,8 @@ SELECT_LOW_MARGIN_MPA = 0.5  #: pressure above the axle partner (MPa) from which
 BAND_LOW, BAND_HIGH = 0.02, 0.05  #: hold band below / decrease threshold above the target (slip)
 FAST_SLIP = 0.05  #: below this slip (and half the target) an uncontrolled wheel follows the driver (code 3)
 FAST_RATE = 0.01  #: ... unless its slip rose by more than this over the last step (one code 3 adds ~4 MPa)
-HELD_MPA = 0.1  #: a braking step whose pressure moved less than this (MPa; sensor noise 0.02) was a hold: in control
+HELD_MPA = 0.1  #: a braking step whose pressure moved less than this (MPa; sensor noise 0.02) ...
+HELD_SLIP = SLIP_TARGETS[0] - BAND_LOW  #: ... at a slip some target holds at (not select-low's cap): in control
 I_FB = OBS_CHANNELS.index("f_brake")
 I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
 PARTNER = [1, 0, 3, 2]  #: the other wheel of the same axle (fl-fr, rl-rr)
@@ -81,7 +83,7 @@ def slip_codes(window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
     target = TARGETS.to(window)[choice]
     braking = window[..., I_FB] >= ONSET_N  # (B, h)
     step = p[:, 1:] - p[:, :-1]  # pressure change per step (B, h - 1, 4)
-    held = (step.abs() < HELD_MPA) & (braking[:, 1:] & braking[:, :-1])[..., None]
+    held = (step.abs() < HELD_MPA) & (braking[:, 1:] & braking[:, :-1])[..., None] & (eta[:, 1:] > HELD_SLIP)
     in_control = (eta > (target + BAND_HIGH)[:, None]).any(1) | (step < -0.05).any(1) | held.any(1)
     codes = torch.full_like(choice, int(Valve.INCREASE))
     codes = torch.where(ahead > target - BAND_LOW, torch.full_like(codes, int(Valve.HOLD)), codes)
@@ -132,7 +134,7 @@ def describe(kind: str) -> dict:
     out = {"kind": kind, "choices": {"0": f"select-low (else slip target {SELECT_LOW_TARGET})",
                                      **{str(i + 1): f"slip target {t}" for i, t in enumerate(SLIP_TARGETS)}},
            "band_low": BAND_LOW, "band_high": BAND_HIGH, "fast_slip": FAST_SLIP, "fast_rate": FAST_RATE,
-           "held_mpa": HELD_MPA,
+           "held_mpa": HELD_MPA, "held_slip": HELD_SLIP,
            "select_low_margin_mpa": SELECT_LOW_MARGIN_MPA, "doc": "pipeline/policy/decisions.py"}
     if kind == "slip_yaw":
         out["yaw_guard"] = {"yaw_rate_tol_rad_s": YAW_RATE_TOL, "samples": YAW_SAMPLES,

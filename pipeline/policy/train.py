@@ -89,9 +89,11 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     n_rec = round(p.recorded_share * sp.batch)
     if n_rec and recorded is None:
         raise ValueError("recorded_share > 0 needs the recorded episodes (train_policy(..., recorded=...))")
-    if n_rec and (p.decisions != "valve" or p.heading_weight or tuple(p.slip_band) != SLIP_BAND):
-        raise ValueError("recorded_share > 0 needs decisions 'valve', heading_weight 0 and the contract's slip band: "
-                         "recorded valve codes are not slip choices, and the recorded returns hold its reward only")
+    if n_rec and (p.decisions != "valve" or p.heading_weight or tuple(p.slip_band) != SLIP_BAND
+                  or p.decision_steps != 1):
+        raise ValueError("recorded_share > 0 needs decisions 'valve', heading_weight 0, the contract's slip band and "
+                         "decision_steps 1: recorded valve codes are not slip choices, recorded steps last one "
+                         "cycle, and the recorded returns hold the contract's reward only")
     steps = RecordedTransitions(recorded, h, steering_ratio, wheelbase_m, p.n_step, sp.gamma,
                                 device=env.device) if n_rec else None
 

@@ -3,13 +3,13 @@ raises the deterministic car objective well above the untrained actor's, on one 
 
 Why it holds by construction, not by luck: the untrained actor is a known controller — its output layer starts at
 zero, so every wheel's logits tie and the deterministic choice is choice 0, select-low, on all four wheels — and on
-high friction select-low is the worst fixed choice there is (9.8 m; slip target 0.14 stops in 6.4 m, and its
-objective is ~49 higher: ``bench/RESULTS.md``, "The replacement learning test"). Every slip target brakes without
-locking and the yaw guard keeps every choice straight, so the run only has to learn that a harder target pays on
-dry asphalt: a large action gap the critic sees within a thousand iterations. The run is the stage's loop
-(``train_policy``) and the stage's check, with the default profile's decisions, reward, inputs and SAC settings,
-made small (16 stops, FC(64, 64)). Measured over 8 seeds before it went in (``python bench/learning_test.py``:
-8 of 8 above the mark, ``bench/RESULTS.md``).
+high friction select-low is the worst fixed choice there is (9.8 m; the best, slip target 0.10, stops in 6.7 m
+and its objective is ~37 higher: ``bench/RESULTS.md``, "The learning test, re-measured with the new recipe").
+Every slip target brakes without locking and the yaw guard keeps every choice straight, so the run only has to
+learn that a harder target pays on dry asphalt: a large action gap the critic sees within a thousand iterations.
+The run is the stage's loop (``train_policy``) and the stage's check, with the default profile's decisions, reward,
+inputs, held decisions and SAC settings, made small (16 stops, FC(64, 64)). Measured over 8 seeds before it went
+in (``python bench/learning_test.py``: 8 of 8 above the mark, ``bench/RESULTS.md``).
 """
 
 import pytest

@@ -15,6 +15,7 @@ from pipeline.policy.check import SimCheck, bar_score, target
 from pipeline.policy.features import state_dim
 from pipeline.policy.model_check import controller_act, model_returns
 from pipeline.policy.nets import Actor
+from pipeline.policy.reward import reward_terms
 from pipeline.policy.sac import SACParams
 from pipeline.policy.train import PolicyTrainParams, train_policy
 from pipeline.sim.controllers import make_controller
@@ -63,8 +64,9 @@ def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episode
 def test_a_held_choice_stays_for_its_steps_and_is_one_transition(model, episodes, monkeypatch):
     """``decision_steps``: the roll-outs keep each sampled choice for that many control steps (with valve decisions
     the codes on the bus are the choices, so they change only at a decision), and each hold is stored once, as one
-    transition whose reward is the hold's discounted sum, not once per 20 ms step."""
-    env = ModelEnv(model, episodes[0], 20, 8, h_max=30, braking_starts=True)
+    transition over its steps (discount gamma^k; fewer steps only where the episode ended inside the hold), not
+    once per 20 ms step."""
+    env = ModelEnv(model, episodes[0], 20, 8, h_max=27, braking_starts=True)  # 27: truncations inside a hold
     applied, step = [], env.step
 
     def spy(u):
@@ -73,12 +75,19 @@ def test_a_held_choice_stays_for_its_steps_and_is_one_transition(model, episodes
 
     monkeypatch.setattr(env, "step", spy)
     stored = []
+    discounts = []
     add = ReplayBuffer.add
-    monkeypatch.setattr(ReplayBuffer, "add", lambda self, s, *rest: (stored.append(len(s)), add(self, s, *rest)))
-    k = 5
+
+    def spy_add(self, s, a, r, s2, terminal, discount):
+        stored.append(len(s))
+        discounts.append(discount)
+        add(self, s, a, r, s2, terminal, discount)
+
+    monkeypatch.setattr(ReplayBuffer, "add", spy_add)
+    k, gamma = 5, 0.9
     train_policy(env, {"obs_mean": model.obs_mean, "obs_std": model.obs_std}, 15.5, 2.68,
-                 PolicyTrainParams(envs=8, iterations=60, warmup_iterations=10, h_max=30, eval_every=60, buffer=1024,
-                                   decision_steps=k), SACParams(hidden=(16,), batch=16), progress=False)
+                 PolicyTrainParams(envs=8, iterations=60, warmup_iterations=10, h_max=27, eval_every=60, buffer=1024,
+                                   decision_steps=k), SACParams(hidden=(16,), batch=16, gamma=gamma), progress=False)
     pairs = list(zip(applied[:-1], applied[1:], strict=True))
     for (steps, u), (steps_next, u_next) in pairs:
         inside = (steps_next % k != 0) & (steps_next == steps + 1)  # the same episode, inside a hold
@@ -86,6 +95,10 @@ def test_a_held_choice_stays_for_its_steps_and_is_one_transition(model, episodes
     assert any((u_next != u).any() for (_, u), (_, u_next) in pairs)  # and it does choose
     holds = sum(int((steps % k == 0).sum()) for steps, _ in applied)
     assert holds - 8 <= sum(stored) <= holds < 8 * 60 / 2  # one per hold; the 8 last ones may still be open
+    d = torch.cat(discounts)
+    powers = torch.tensor([gamma ** j for j in range(1, k + 1)])
+    assert torch.isclose(d[:, None], powers[None, :]).any(1).all()  # gamma^j, j <= k steps summed
+    assert torch.isclose(d, torch.tensor(gamma ** k)).float().mean() > 0.5  # most holds ran their k steps
 
 
 def test_best_tracker_keeps_frozen_copies_by_each_criterion():
@@ -119,6 +132,17 @@ def test_sim_check_scores_abs_above_the_locking_controllers():
     assert none["sim.return"] < rule["sim.return"] < 0
     high = SimCheck(seeds=(1,), scenarios=("high_adhesion_straight",))
     assert high.baseline("no_control")["sim.return"] < high.baseline("abs")["sim.return"]
+
+
+def test_the_training_reward_counts_the_slip_band_it_is_given_and_the_contract_keeps_its_own():
+    """A wheel at slip 0.07 is outside the contract's band (0.1-0.2) and inside the default profile's (0.05-0.3): the
+    slip term charges it under one and not the other; the other terms do not depend on the band."""
+    obs = torch.zeros(1, 18)
+    obs[0, 0] = 40.0  # v (km/h)
+    obs[0, 1:5] = torch.tensor([40.0 * (1 - 0.07), 40.0 * (1 - 0.15), 40.0 * (1 - 0.15), 40.0 * (1 - 0.15)])
+    contract, wide = reward_terms(obs, 15.5, 2.68), reward_terms(obs, 15.5, 2.68, band=(0.05, 0.3))
+    assert contract["slip"].item() == pytest.approx(-0.2) and wide["slip"].item() == 0.0
+    assert contract["speed"].item() == wide["speed"].item() and contract["yaw"].item() == wide["yaw"].item()
 
 
 def test_the_bar_score_never_trades_a_broken_bar_for_distance():
@@ -178,7 +202,9 @@ def test_policy_params_are_validated_and_profiles_apply():
     assert (t.decisions, t.aug_mode, t.input_scales, t.heading_weight > 0, t.heading_input, t.slip_band) == \
         ("slip_yaw", "scale", "floored", True, True, (0.05, 0.3))
     assert (pt.decisions, pt.aug_mode, pt.input_scales, pt.heading_weight, pt.recorded_share, pt.heading_input,
-            pt.slip_band) == ("valve", "shift", "data", 0.0, 0.0, False, (0.1, 0.2))
+            pt.slip_band, pt.decision_steps, paper.sac.init_alpha) == \
+        ("valve", "shift", "data", 0.0, 0.0, False, (0.1, 0.2), 1, 0.02)
+    assert (t.decision_steps, cfg.sac.gamma) == (10, 0.99) and SimCheck.of(cfg).slip_band == (0.05, 0.3)
     for bad, msg in (({"flux": 1}, "flux"), ({"decisions": "pedal"}, "decisions: 'pedal' is not one of"),
                      ({"aug_mode": "add"}, "aug_mode"), ({"input_scales": "raw"}, "input_scales"),
                      ({"recorded_share": 0.5}, "needs decisions: valve"), ({"output": "best"}, "output"),
@@ -186,7 +212,8 @@ def test_policy_params_are_validated_and_profiles_apply():
                      ({"seeds": []}, "seed"),
                      ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"), ({"n_step": 0}, "n_step >= 1"),
                      ({"recorded_share": 1.0}, "recorded_share"), ({"net": "graph"}, "net one of"),
-                     ({"slip_band": [0.3, 0.05]}, "slip_band: need"), ({"slip_band": [0.1]}, "slip_band: need")):
+                     ({"slip_band": [0.3, 0.05]}, "slip_band: need"), ({"slip_band": [0.1]}, "slip_band: need"),
+                     ({"warmup_iterations": 5}, "warmup_iterations >= n_step x decision_steps")):
         with pytest.raises(ValueError, match=msg):
             policy_config({"policy": {**base["policy"], **bad}})
 
