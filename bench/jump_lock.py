@@ -18,13 +18,13 @@ import numpy as np
 
 from pipeline.contract import DT_CONTROL, OBS_CHANNELS, PRESSURE_CHANNELS, Valve
 from pipeline.evaluate.suites import Suite, run_suite
+from pipeline.metrics import BRAKE_ONSET_N
 from pipeline.policy.act import FixedChoices, PolicyController
 from pipeline.sim.controllers import Controller, make_controller
 from pipeline.sim.scenarios import scenario
 
 I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
 I_FB = OBS_CHANNELS.index("f_brake")
-ONSET_N = 30.0  #: pedal force of brake onset (N), as the metrics count it
 BAND_MPA = 0.5  #: the oracle builds again from this far below its cap (MPa)
 
 
@@ -41,7 +41,7 @@ class CapAfter(Controller):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         codes = self.inner.act(obs)
-        self.braking += obs[:, I_FB] > ONSET_N
+        self.braking += obs[:, I_FB] > BRAKE_ONSET_N
         p = obs[:, I_P]
         capped = np.where(p > self.cap, int(Valve.DECREASE),
                           np.where(p < self.cap - BAND_MPA, int(Valve.INCREASE), int(Valve.HOLD)))

@@ -15,7 +15,6 @@ import yaml
 
 from pipeline.canbus.decode import DecodeParams
 from pipeline.canbus.quality import QualityLimits
-from pipeline.contract import SLIP_BAND
 from pipeline.sim.campaign import CampaignParams
 from pipeline.sim.controllers import CONTROLLERS
 from pipeline.sim.scenarios import CATALOGUE
@@ -212,11 +211,8 @@ def policy_config(params: dict) -> PolicyConfig:
             raise ValueError(f"params policy.{key}: {value!r} is not one of {', '.join(known)}")
     if t.heading_input and cfg.sac.net != "joint":
         raise ValueError("params policy.heading_input needs net: joint (the wheel network's views are per step)")
-    if t.recorded_share and (t.decisions != "valve" or t.heading_weight or tuple(t.slip_band) != SLIP_BAND
-                             or t.decision_steps != 1):
-        raise ValueError("params policy.recorded_share > 0 needs decisions: valve, heading_weight: 0, the "
-                         "contract's slip_band and decision_steps: 1 (recorded valve codes are not slip choices, "
-                         "recorded steps last one cycle, recorded returns hold the contract's reward only)")
+    if t.recorded_share:
+        t.check_recorded()
     if len(t.slip_band) != 2 or not 0.0 <= t.slip_band[0] < t.slip_band[1]:
         raise ValueError(f"params policy.slip_band: need [low, high] with 0 <= low < high, got {list(t.slip_band)}")
     if t.iterations < 1 or t.envs < 1 or t.n_step < 1 or t.decision_steps < 1 or t.aug_low_kmh > t.aug_high_kmh \

@@ -56,6 +56,14 @@ class PolicyTrainParams:
     decision_steps: int = 1  #: control steps a sampled choice is held in the roll-outs (1: a new one every step)
     seed: int = 0
 
+    def check_recorded(self) -> None:
+        """Raise unless recorded transitions (``recorded_share > 0``) can mix with these roll-outs."""
+        if self.decisions != "valve" or self.heading_weight or tuple(self.slip_band) != SLIP_BAND \
+                or self.decision_steps != 1:
+            raise ValueError("recorded_share > 0 needs decisions: valve, heading_weight: 0, the contract's "
+                             "slip_band and decision_steps: 1 (recorded valve codes are not slip choices, recorded "
+                             "steps last one cycle, recorded returns hold the contract's reward only)")
+
 
 def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: float, wheelbase_m: float,
                  p: PolicyTrainParams, sp: SACParams, evaluate: Callable[[Policy], dict[str, float]] | None = None,
@@ -80,7 +88,6 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     buf = ReplayBuffer(p.buffer, state_dim(h, p.heading_input), env.device)
     # a held choice is one transition over its steps: the critic values holding it, not one 20 ms step of it
     nstep = NStep(p.n_step * p.decision_steps, sp.gamma)
-    since = torch.zeros(env.b, dtype=torch.long, device=env.device)  # steps since each episode's last choice
     u = torch.zeros(env.b, len(WHEELS), dtype=torch.long, device=env.device)  # the choices being held
 
     def v_aug(n: int) -> torch.Tensor:
@@ -89,11 +96,8 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     n_rec = round(p.recorded_share * sp.batch)
     if n_rec and recorded is None:
         raise ValueError("recorded_share > 0 needs the recorded episodes (train_policy(..., recorded=...))")
-    if n_rec and (p.decisions != "valve" or p.heading_weight or tuple(p.slip_band) != SLIP_BAND
-                  or p.decision_steps != 1):
-        raise ValueError("recorded_share > 0 needs decisions 'valve', heading_weight 0, the contract's slip band and "
-                         "decision_steps 1: recorded valve codes are not slip choices, recorded steps last one "
-                         "cycle, and the recorded returns hold the contract's reward only")
+    if n_rec:
+        p.check_recorded()
     steps = RecordedTransitions(recorded, h, steering_ratio, wheelbase_m, p.n_step, sp.gamma,
                                 device=env.device) if n_rec else None
 
@@ -117,12 +121,13 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
             new = torch.randint(0, 4, (env.b, len(WHEELS)), generator=gen, device=env.device)
         else:
             new = agent.act(s, gen=gen)
-        decide = since % p.decision_steps == 0
+        decide = env.steps % p.decision_steps == 0  # a new choice every decision_steps of each episode
         u = torch.where(decide[:, None], new, u)
-        since += 1
         window2, term, trunc = env.step(policy.codes(window, u))
-        terms = reward_terms(window2[:, -1], steering_ratio, wheelbase_m, band=p.slip_band)
-        terms["paper"] = reward_terms(window2[:, -1], steering_ratio, wheelbase_m)["total"]  # the contract's
+        paper = reward_terms(window2[:, -1], steering_ratio, wheelbase_m)  # the contract's
+        terms = paper if tuple(p.slip_band) == SLIP_BAND else reward_terms(window2[:, -1], steering_ratio,
+                                                                          wheelbase_m, band=p.slip_band)
+        terms["paper"] = paper["total"]
         terms["heading"] = heading.step(window2[:, -1])
         terms["total"] = terms["total"] + terms["heading"]
         s2 = policy.state(augment(window2, aug, p.aug_mode), heading.psi)
@@ -142,7 +147,6 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
             for v in ep_terms.values():
                 v[done] = 0.0
             heading.reset(done)
-            since[done] = 0
             window2 = env.reset(done)
             aug[done] = v_aug(len(done))
         window = window2
