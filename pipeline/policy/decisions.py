@@ -15,7 +15,8 @@ exports (TorchScript, ONNX) all compute the same codes from the same window. Per
   BAND_HIGH``, no pressure decrease and no held step while braking — pressure unchanged within ``HELD_MPA`` at a
   slip above ``HELD_SLIP``, where the slip loop holds, not select-low's cap during the build-up — in the
   window), ``ahead < min(FAST_SLIP, target / 2)`` and the slip did not rise by more than ``FAST_RATE`` over the
-  last step (a wheel on wet basalt locks from one more code 3) — no control
+  last step (a wheel on wet basalt locks from one more code 3), *and the same holds for its axle partner* (one
+  more ~4 MPa cycle on one front wheel than on the other kicks the car round: 2–4 deg at 100 km/h) — no control
   (3), the driver's fast build-up (code 3 after a dump would re-apply the master pressure in one cycle and relock
   the wheel: measured in ``bench/RESULTS.md``);
 - select-low: the wheel tracks the middle target, but holds when its pressure is above the other wheel's on the
@@ -29,7 +30,10 @@ beyond ``YAW_RATE_TOL``; or the heading change it integrates to over the window 
 wheels on the side the car turns towards (left wheels brake the car round to the left) stop building near their
 axle partner: from ``YAW_HOLD_MPA`` below it, increase (and the driver's build-up, code 3) becomes hold, and more
 than ``SELECT_LOW_MARGIN_MPA`` above it they decrease; further below the partner the slip loop's code stands (in
-the initial build-up that can be one code-3 cycle, ~4 MPa: a known gap, ``bench/RESULTS.md``). The policy still
+the initial build-up that can be one code-3 cycle, ~4 MPa: a known gap, ``bench/RESULTS.md``). The guard firms
+up with the speed, because the yaw a given pressure difference makes grows with it: between ``YAW_FIRM_KMH`` (40
+and 80 km/h) both thresholds move down by up to ``YAW_FIRM_MPA`` (from 80 km/h a guarded wheel decreases as soon as
+it is above its partner, and holds from 0.8 MPa below it). The policy still
 chooses how hard each wheel brakes; the guard keeps the yaw moment that choice makes in bounds, as select-low does
 for one wheel. Measured on fixed choices (``bench/slip_decisions.py``): slip target 0.10 on every wheel turns the
 car by 23 deg on split friction without the guard, 0.9 deg with it, and stops in 15.5 m (``abs``: 15.2 m,
@@ -57,7 +61,7 @@ FAST_SLIP = 0.05  #: below this slip (and half the target) an uncontrolled wheel
 FAST_RATE = 0.01  #: ... unless its slip rose by more than this over the last step (one code 3 adds ~4 MPa)
 HELD_MPA = 0.1  #: a braking step whose pressure moved less than this (MPa; sensor noise 0.02) ...
 HELD_SLIP = SLIP_TARGETS[0] - BAND_LOW  #: ... at a slip some target holds at (not select-low's cap): in control
-I_FB = OBS_CHANNELS.index("f_brake")
+I_FB, I_V = OBS_CHANNELS.index("f_brake"), OBS_CHANNELS.index("v")
 I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
 PARTNER = [1, 0, 3, 2]  #: the other wheel of the same axle (fl-fr, rl-rr)
 TARGETS = torch.tensor((SELECT_LOW_TARGET, *SLIP_TARGETS))  #: slip target per choice
@@ -65,6 +69,8 @@ YAW_RATE_TOL = 0.008  #: yaw-rate error (rad/s) beyond which the yaw guard acts
 YAW_SAMPLES = 3  #: newest samples the yaw-rate error is averaged over
 YAW_WINDOW_TOL = 0.001  #: heading change over the window (rad) beyond which the yaw guard acts
 YAW_HOLD_MPA = 0.3  #: a guarded wheel holds from this far below its axle partner's pressure (MPa)
+YAW_FIRM_KMH = (40.0, 80.0)  #: between these speeds (km/h) the guard's thresholds move down by ...
+YAW_FIRM_MPA = SELECT_LOW_MARGIN_MPA  #: ... this much (MPa): above 80 km/h a guarded wheel decreases above its partner
 LEFT = torch.tensor([True, False, True, False])  #: fl, fr, rl, rr: the wheels on the left
 
 
@@ -91,22 +97,26 @@ def slip_codes(window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
     onset = (window[:, 0, I_FB] < ONSET_N)[:, None]  # the window still shows the pedal before the stop
     rising = eta[:, -1] - eta[:, -2] > FAST_RATE  # the wheel already slows faster than the car
     fast = onset & ~in_control & ~rising & (ahead < torch.clamp(target / 2, max=FAST_SLIP))
+    fast = fast & fast[:, PARTNER]  # the build-up is per axle: one extra code 3 on one wheel kicks the car round
     codes = torch.where(fast, torch.full_like(codes, int(Valve.NO_CONTROL)), codes)
     return torch.where(choice == SELECT_LOW, capped_at_partner(codes, p[:, -1], 0.0), codes)
 
 
-def capped_at_partner(codes: torch.Tensor, p: torch.Tensor, hold_below_mpa: float) -> torch.Tensor:
+def capped_at_partner(codes: torch.Tensor, p: torch.Tensor, hold_below_mpa: float,
+                      lower_mpa: torch.Tensor | float = 0.0) -> torch.Tensor:
     """``codes (B, 4)`` for wheels that may not build above their axle partner, pressures ``p (B, 4)`` (MPa): from
     ``hold_below_mpa`` below the partner's pressure every code but decrease becomes hold, and more than
-    ``SELECT_LOW_MARGIN_MPA`` above it the wheel decreases (select-low, and the yaw guard)."""
-    excess = p - p[:, PARTNER]
+    ``SELECT_LOW_MARGIN_MPA`` above it the wheel decreases (select-low, and the yaw guard); ``lower_mpa`` (MPa,
+    scalar or ``(B, 1)``) moves both thresholds down."""
+    excess = p - p[:, PARTNER] + lower_mpa
     hold = torch.where(codes == int(Valve.DECREASE), codes, torch.full_like(codes, int(Valve.HOLD)))
     return torch.where(excess > SELECT_LOW_MARGIN_MPA, torch.full_like(codes, int(Valve.DECREASE)),
                        torch.where(excess > -hold_below_mpa, hold, codes))
 
 
 def yaw_guard(window: torch.Tensor, codes: torch.Tensor, steering_ratio: float, wheelbase_m: float) -> torch.Tensor:
-    """Valve codes ``(B, 4)`` with the yaw guard applied (module docstring) for windows ``(B, h, 18)``."""
+    """Valve codes ``(B, 4)`` with the yaw guard applied (module docstring) for windows ``(B, h, 18)``; its
+    thresholds firm up with the speed (``YAW_FIRM_KMH``): the yaw a pressure difference makes grows with it."""
     b, h, c = window.shape
     err = yaw_error(window.reshape(-1, c), steering_ratio, wheelbase_m).view(b, h)  # rad/s, + = turning left
     rate, turned = err[:, -YAW_SAMPLES:].mean(1), err.sum(1) * DT_CONTROL
@@ -114,7 +124,9 @@ def yaw_guard(window: torch.Tensor, codes: torch.Tensor, steering_ratio: float, 
     to_right = (rate < -YAW_RATE_TOL) | (turned < -YAW_WINDOW_TOL)
     left = LEFT.to(window.device)[None, :]
     guarded = (to_left[:, None] & left) | (to_right[:, None] & ~left)
-    return torch.where(guarded, capped_at_partner(codes, window[:, -1, I_P], YAW_HOLD_MPA), codes)
+    lo, hi = YAW_FIRM_KMH
+    firm = YAW_FIRM_MPA * ((window[:, -1, I_V] - lo) / (hi - lo)).clamp(0.0, 1.0)
+    return torch.where(guarded, capped_at_partner(codes, window[:, -1, I_P], YAW_HOLD_MPA, firm[:, None]), codes)
 
 
 def valve_codes(kind: str, window: torch.Tensor, choice: torch.Tensor, steering_ratio: float,
@@ -138,5 +150,6 @@ def describe(kind: str) -> dict:
            "select_low_margin_mpa": SELECT_LOW_MARGIN_MPA, "doc": "pipeline/policy/decisions.py"}
     if kind == "slip_yaw":
         out["yaw_guard"] = {"yaw_rate_tol_rad_s": YAW_RATE_TOL, "samples": YAW_SAMPLES,
-                            "window_heading_tol_rad": YAW_WINDOW_TOL, "hold_mpa": YAW_HOLD_MPA}
+                            "window_heading_tol_rad": YAW_WINDOW_TOL, "hold_mpa": YAW_HOLD_MPA,
+                            "firm_kmh": list(YAW_FIRM_KMH), "firm_mpa": YAW_FIRM_MPA}
     return out

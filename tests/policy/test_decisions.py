@@ -49,11 +49,21 @@ def test_valve_decisions_are_the_codes_themselves():
 
 def test_slip_target_decreases_a_slipping_wheel_holds_in_band_and_builds_below():
     ch = torch.full((1, 4), MID)
-    locked = slip_codes(_window([(0.9, 0.12, 0.07, 0.0)]), ch)[0]
-    # fl far above 0.10 + band: dump; fr inside the band: hold; rl below: build (it has been in control: the
-    # window shows fl slipping, but each wheel judges its own history), rr at 0 never controlled: driver (code 3)
+    locked = slip_codes(_window([(0.9, 0.12, 0.0, 0.0)]), ch)[0]
+    # fl far above 0.10 + band: dump; fr inside the band: hold; the rear wheels at 0, never controlled: the
+    # driver (code 3) on both
     assert locked[0] == Valve.DECREASE and locked[1] == Valve.HOLD
-    assert locked[2] == Valve.INCREASE and locked[3] == Valve.NO_CONTROL
+    assert locked[2] == Valve.NO_CONTROL and locked[3] == Valve.NO_CONTROL
+
+
+def test_the_driver_builds_an_axle_only_while_both_its_wheels_follow_him():
+    """One more code-3 cycle (~4 MPa) on one front wheel than on the other kicked the car round at 100 km/h
+    (bench/RESULTS.md): once one wheel of an axle leaves the driver's build-up, its partner is built by the inlet
+    valve too; the other axle is not affected."""
+    ch = torch.full((1, 4), MID)
+    codes = slip_codes(_window([(0.0, 0.0, 0.07, 0.0)]), ch)[0]
+    assert codes[2] == Valve.INCREASE and codes[3] == Valve.INCREASE  # rl below its target, out of the build-up
+    assert codes[0] == Valve.NO_CONTROL and codes[1] == Valve.NO_CONTROL
 
 
 def test_after_a_pressure_dump_the_wheel_is_rebuilt_slowly_not_by_the_driver():
@@ -143,11 +153,12 @@ def test_a_constant_slip_target_never_locks_and_stops_like_the_production_abs():
     assert max(m.deviation_deg for m in runs["low"][4:]) < 1.5
 
 
-def _turning(yaw_rate, pressures, steer=0.0, h=20):
-    """An h-step window (the policy's 20 by default) in which the car turns at ``yaw_rate`` (rad/s, + = left) with
+def _turning(yaw_rate, pressures, steer=0.0, h=20, v=30.0):
+    """An h-step window (the policy's 20 by default) at ``v`` (km/h) in which the car turns at ``yaw_rate`` (rad/s,
+    + = left) with
     the steering wheel at ``steer`` (rad), the driver braking all along (past the initial build-up), every wheel at
     slip 0.02 (below every target: each would build)."""
-    w = _window([(0.02,) * 4], pressures=pressures, h=h)
+    w = _window([(0.02,) * 4], pressures=pressures, h=h, v=v)
     w[..., OBS_CHANNELS.index("yaw_rate")] = yaw_rate
     w[..., OBS_CHANNELS.index("steer")] = steer
     w[..., OBS_CHANNELS.index("f_brake")] = 300.0
@@ -175,6 +186,33 @@ def test_the_yaw_guard_stops_the_side_the_car_turns_towards_from_building_above_
     # below the rate tolerance, but held for the whole 0.4 s window: the heading change trips the guard
     drift = 1.5 * YAW_WINDOW_TOL / (20 * DT_CONTROL)
     assert drift < YAW_RATE_TOL and valve_codes("slip_yaw", _turning(drift, pressures), ch, *CAR)[0, 0] == Valve.HOLD
+
+
+def test_the_yaw_guard_firms_up_with_the_speed():
+    """The yaw a pressure difference makes grows with the speed: at 30 km/h a guarded wheel 0.1 MPa above its
+    partner holds, halfway between 40 and 80 km/h still holds (its thresholds moved down by half the margin), and
+    at 100 km/h it releases; the side the car does not turn towards is not affected at any speed."""
+    ch = torch.full((1, 4), MID)
+    pressures = (5.1, 5.0, 3.0, 3.0)
+    codes = {v: valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, pressures, v=v), ch, *CAR)[0]
+             for v in (30.0, 60.0, 100.0)}
+    assert codes[30.0][0] == Valve.HOLD == codes[60.0][0] and codes[100.0][0] == Valve.DECREASE
+    assert all(c[1] == Valve.INCREASE for c in codes.values())
+    # a guarded wheel further below its partner holds at 100 km/h where it still builds at 30 km/h
+    below = (4.5, 5.0, 3.0, 3.0)
+    assert valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, below), ch, *CAR)[0, 0] == Valve.INCREASE
+    assert valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, below, v=100.0), ch, *CAR)[0, 0] == Valve.HOLD
+
+
+def test_one_slip_target_with_the_yaw_guard_stops_straight_from_100_kmh():
+    """On the true dynamics, the paper's 100 km/h high-friction stop (the evaluation's 5 noise seeds): the 0.10
+    target on every wheel stays within the 1.5 deg gate and within 5 % of ``abs``; before the guard firmed up with
+    the speed one run drifted by 2.2 deg (bench/RESULTS.md)."""
+    specs = [make_episode("high_adhesion_straight", 100.0, seed=21 * 1000 + r) for r in range(5)]
+    guarded = run_episodes(specs, PolicyController(FixedChoices((MID,) * 4, "slip_yaw"))).all_metrics()
+    ref = run_episodes(specs, make_controller("abs")).all_metrics()
+    assert max(m.deviation_deg for m in guarded) < 1.5 and not any(m.lockup for m in guarded)
+    assert np.mean([m.distance_m for m in guarded]) <= 1.05 * np.mean([m.distance_m for m in ref])
 
 
 def test_the_yaw_guard_leaves_a_car_alone_that_turns_as_its_steering_asks():
