@@ -136,6 +136,8 @@ class DynamicsConfig:
     fc: tuple[int, ...] = (128, 128)
     dropout: float = 0.1
     latent: int = 0  #: per-episode latent size (0: none; ``pipeline/dynamics/model.py``)
+    graph: str = "gru"  #: ``gru`` (the paper's four GRU modules) or ``physics`` (``pipeline/dynamics/physics.py``)
+    substeps: int = 5  #: ``physics`` only: sub-steps of the braking equations per 20 ms step
     train: Any = None  # TrainParams
     baselines: bool = True
     ensemble_members: int = 7
@@ -163,6 +165,12 @@ def dynamics_config(params: dict) -> DynamicsConfig:
     cfg = _build(DynamicsConfig, {**sec, "train": tp}, "params dynamics")
     if cfg.h < 2 or tp.m < 1 or tp.epochs < 1 or cfg.latent < 0 or tp.kl_weight < 0:
         raise ValueError("params dynamics: need h >= 2, m >= 1, epochs >= 1, latent >= 0, kl_weight >= 0")
+    from pipeline.dynamics.graph import GRAPHS
+
+    if cfg.graph not in GRAPHS:
+        raise ValueError(f"params dynamics: graph {cfg.graph!r} unknown; known: {', '.join(GRAPHS)}")
+    if cfg.graph == "physics" and (cfg.latent or cfg.substeps < 1):
+        raise ValueError("params dynamics: the physics graph draws recorded worlds (latent must be 0), substeps >= 1")
     return cfg
 
 

@@ -10,6 +10,9 @@ policy against the simulated car; this check measures it at training time, on th
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numpy as np
 import pandas as pd
 import torch
@@ -21,6 +24,23 @@ from pipeline.dynamics.validate import V_EPS, Rollable, steps_to_stop
 from pipeline.sim.controllers import Controller, RuleController
 
 I_AX = OBS_CHANNELS.index("ax")
+
+
+@contextmanager
+def surface_worlds(model: Rollable, manifest: pd.DataFrame, surface: str | None) -> Iterator[None]:
+    """Within the block a physics graph draws only the worlds fitted on ``surface``'s training runs (manifest
+    column ``surface``; the car on that surface); every world again after it. Other models: nothing changes."""
+    cfg = getattr(model, "cfg", None)
+    if not getattr(cfg, "physics", False) or surface is None:
+        yield
+        return
+    surfaces = manifest.set_index("episode_id")["surface"].reindex(list(cfg.worlds))
+    rows = np.flatnonzero((surfaces == surface).to_numpy())
+    model.physics.use_worlds(torch.as_tensor(rows) if len(rows) else None)
+    try:
+        yield
+    finally:
+        model.physics.use_worlds(None)
 
 
 def recorded(eps: EpisodeSet, start: torch.Tensor) -> dict[str, np.ndarray]:
@@ -67,7 +87,8 @@ def rule_by_surface(model: Rollable, eps: EpisodeSet, manifest: pd.DataFrame, h:
     for surface in sorted(meta.loc[meta["controller"] == "rule", "surface"].unique()):
         idx = np.flatnonzero((meta["controller"] == "rule").to_numpy() & (meta["surface"] == surface).to_numpy())
         sub = EpisodeSet([eps.ids[i] for i in idx], eps.obs[idx], eps.u[idx], eps.length[idx])
-        model_side = closed_loop(model, sub, h, RuleController(), h_max, device)
+        with surface_worlds(model, manifest, surface):
+            model_side = closed_loop(model, sub, h, RuleController(), h_max, device)
         rec = recorded(sub, onset_index(sub.obs, h))
         for k in ("ax", "stop_s"):
             out[f"{surface}.{k}_model"] = float(model_side[k].mean())

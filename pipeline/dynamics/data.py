@@ -71,10 +71,12 @@ class Normaliser:
                 "delta_std": self.delta_std}
 
 
-def sample_windows(eps: EpisodeSet, n: int, h: int, m: int, gen: torch.Generator) -> tuple[torch.Tensor, ...]:
+def sample_windows(eps: EpisodeSet, n: int, h: int, m: int, gen: torch.Generator, with_episode: bool = False
+                   ) -> tuple[torch.Tensor, ...]:
     """``n`` training windows: ``h`` real observations up to t0, then ``m`` steps to predict.
 
-    Returns ``obs (n, h + m, 18)``, ``u (n, h + m, 4)`` and ``valid (n, m)`` (False past the episode's end).
+    Returns ``obs (n, h + m, 18)``, ``u (n, h + m, 4)`` and ``valid (n, m)`` (False past the episode's end), and
+    with ``with_episode`` each window's episode index ``(n,)`` too (a physics model's world).
     """
     e = torch.randint(len(eps), (n,), generator=gen)
     last_start = (eps.length[e] - 2 - (h - 1)).clamp_min(0)
@@ -84,4 +86,4 @@ def sample_windows(eps: EpisodeSet, n: int, h: int, m: int, gen: torch.Generator
     obs = eps.obs[e[:, None], t]
     u = eps.u[e[:, None], t]
     valid = (t0[:, None] + torch.arange(1, m + 1)[None]) < eps.length[e][:, None]
-    return obs, u, valid
+    return (obs, u, valid, e) if with_episode else (obs, u, valid)

@@ -13,17 +13,20 @@ from dataclasses import dataclass
 from pipeline.contract import DYNAMIC_CHANNELS, OPERATIONAL_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS
 
 BODY = ("ax", "ay", "az", "pitch_rate", "roll_rate", "yaw_rate")
+PHYSICS_PREDICTS = (*WHEEL_SPEED_CHANNELS, "v", "ax")  #: the physics node's outputs (``physics.PREDICTS``)
 
 
 @dataclass(frozen=True)
 class Node:
-    """One module: what it predicts, its history parents, its parents at t+1, whether it sees the action."""
+    """One module: what it predicts, its history parents, its parents at t+1, whether it sees the action, and
+    whether it is the braking car's equations (``physics.py``) rather than a GRU."""
 
     name: str
     predicts: tuple[str, ...]
     history: tuple[str, ...]
     next_inputs: tuple[str, ...]
     action: bool = False
+    physics: bool = False  #: computed by ``physics.BrakingPhysics`` (its equations, fitted gains) instead of a GRU
 
 
 GRAPH: tuple[Node, ...] = (
@@ -34,6 +37,17 @@ GRAPH: tuple[Node, ...] = (
          (*WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS, "steer")),
     Node("speed", ("v",), ("v", "ax", *WHEEL_SPEED_CHANNELS), ("ax", *WHEEL_SPEED_CHANNELS)),
 )
+
+
+#: ``dynamics.graph: physics``: the pressure, wheel and speed modules (and ``ax``) replaced by the braking car's
+#: equations with fitted gains and per-run friction (``physics.py``); the rest of the body is still a GRU module
+PHYSICS_GRAPH: tuple[Node, ...] = (
+    Node("hydraulics", PRESSURE_CHANNELS, (), ("f_brake",), action=True, physics=True),
+    Node("chassis", PHYSICS_PREDICTS, (), (*PRESSURE_CHANNELS, "f_acc"), physics=True),
+    Node("body", BODY[1:], (*BODY, "v", *WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS, "steer"),
+         (*WHEEL_SPEED_CHANNELS, "v", "ax", *PRESSURE_CHANNELS, "steer")),
+)
+GRAPHS = {"gru": GRAPH, "physics": PHYSICS_GRAPH}
 
 
 def topological_order(graph: tuple[Node, ...] = GRAPH) -> list[Node]:

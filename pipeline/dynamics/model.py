@@ -27,6 +27,7 @@ from torch import nn
 
 from pipeline.contract import DYNAMIC_CHANNELS, N_VALVE_CODES, OBS_CHANNELS, PHYSICAL_RANGE, WHEELS
 from pipeline.dynamics.graph import GRAPH, Node, topological_order
+from pipeline.dynamics.physics import BrakingPhysics
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
 IDX = {c: i for i, c in enumerate(OBS_CHANNELS)}
@@ -43,6 +44,13 @@ class ModelConfig:
     dropout: float = 0.1
     graph: tuple[Node, ...] = field(default_factory=lambda: GRAPH)
     latent: int = 0  #: per-episode latent size (0: none, the paper's model)
+    worlds: tuple[str, ...] = ()  #: a physics graph's fitted worlds: the training episodes' ids, one world each
+    substeps: int = 5  #: a physics graph's sub-steps per 20 ms control step
+
+    @property
+    def physics(self) -> bool:
+        """Whether a module of the graph is the braking car's equations (``physics.py``)."""
+        return any(n.physics for n in self.graph)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -52,8 +60,9 @@ class ModelConfig:
     @classmethod
     def from_json(cls, d: dict) -> ModelConfig:
         graph = tuple(Node(n["name"], tuple(n["predicts"]), tuple(n["history"]), tuple(n["next_inputs"]),
-                           n["action"]) for n in d["graph"])
-        return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0))
+                           n["action"], n.get("physics", False)) for n in d["graph"])
+        return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0),
+                   tuple(d.get("worlds", ())), d.get("substeps", 5))
 
 
 class ModuleNet(nn.Module):
@@ -101,7 +110,9 @@ class DynamicsModel(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.order = topological_order(cfg.graph)
-        self.nets = nn.ModuleDict({n.name: ModuleNet(n, cfg) for n in self.order})
+        self.nets = nn.ModuleDict({n.name: ModuleNet(n, cfg) for n in self.order if not n.physics})
+        if cfg.physics:
+            self.physics = BrakingPhysics(len(cfg.worlds), cfg.substeps)
         if cfg.latent:
             self.prior = SequenceGaussian(len(OBS_CHANNELS), cfg)
             self.posterior = SequenceGaussian(len(OBS_CHANNELS) + N_VALVE_CODES * len(WHEELS) + 1, cfg)
@@ -128,9 +139,12 @@ class DynamicsModel(nn.Module):
     def warm_up(self, window: torch.Tensor, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """GRU states after reading a window of real observations ``(B, h, 18)`` (contract units), and with a
         latent the episode's ``z`` (key ``"z"``): a draw from the prior ``p(z | window)`` with ``generator``, else
-        the prior's mean."""
+        the prior's mean; with a physics graph the episode's world (key ``"world"``): one recorded world drawn with
+        ``generator``, else their mean (``BrakingPhysics.draw``)."""
         x = self.norm_obs(window)
-        state = {n.name: self.nets[n.name].gru(x[..., self.nets[n.name].hist_idx])[1][0] for n in self.order}
+        state = {name: net.gru(x[..., net.hist_idx])[1][0] for name, net in self.nets.items()}
+        if self.cfg.physics:
+            state["world"] = self.physics.draw(len(window), generator, window.device)
         if self.cfg.latent:
             mu, log_std = self.prior(x)
             noise = torch.randn(mu.shape, generator=generator, device=mu.device) if generator is not None else 0.0
@@ -156,8 +170,9 @@ class DynamicsModel(nn.Module):
             g = net.gru
             out[name] = torch.gru_cell(x[:, net.hist_idx], state[name], g.weight_ih_l0, g.weight_hh_l0, g.bias_ih_l0,
                                        g.bias_hh_l0)
-        if "z" in state:
-            out["z"] = state["z"]
+        for k in ("z", "world"):
+            if k in state:
+                out[k] = state[k]
         return out
 
     # --- one step -----------------------------------------------------------------------------------------
@@ -181,7 +196,16 @@ class DynamicsModel(nn.Module):
                 cond = torch.cat([cond, nn.functional.one_hot(u.long(), N_VALVE_CODES).flatten(1).float()], dim=-1)
             if self.cfg.latent:
                 cond = torch.cat([cond, state["z"]], dim=-1)
-            mu, ls = self.nets[name].head(state[name], cond)
+            if node.physics:
+                idx, cols = self.pred_idx[name], self.cols[name]
+                hyd = node.action
+                step = (self.physics.pressures(obs, nxt, u) if hyd else self.physics(obs, nxt, state["world"])
+                        ) - obs[:, cols]
+                mu = (step - self.delta_mean[idx]) / self.delta_std[idx]
+                ls = (self.physics.p_log_std if hyd else self.physics.log_std).clamp(LOG_STD_MIN, LOG_STD_MAX)
+                ls = ls.expand_as(mu)
+            else:
+                mu, ls = self.nets[name].head(state[name], cond)
             means.append(mu)
             log_stds.append(ls)
             idx = self.pred_idx[name]

@@ -22,6 +22,7 @@ import torch
 from pipeline.contract import DYNAMIC_CHANNELS
 from pipeline.dynamics.data import EpisodeSet, sample_windows
 from pipeline.dynamics.model import DynamicsModel, gaussian_nll, kl_normal
+from pipeline.dynamics.physics import LOG_RANGE
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class TrainParams:
     patience: int = 6  #: evaluations without improvement before stopping
     seed: int = 0
     kl_weight: float = 1.0  #: weight of the latent's KL term (models with ``latent > 0`` only)
+    physics_lr: float = 1e-2  #: Adam step of a physics graph's gains and worlds (log-scale parameters)
 
 
 def horizon(epoch: int, p: TrainParams) -> int:
@@ -47,11 +49,16 @@ def horizon(epoch: int, p: TrainParams) -> int:
 
 
 def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid: torch.Tensor,
-                 kl_weight: float = 1.0) -> torch.Tensor:
-    """Mean NLL over the ``m`` roll-out steps of windows from :func:`sample_windows` (plus the latent's KL)."""
+                 kl_weight: float = 1.0, world: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean NLL over the ``m`` roll-out steps of windows from :func:`sample_windows` (plus the latent's KL); a
+    physics graph rolls each window out in its own episode's world (``world (B, 4)``, ``BrakingPhysics.worlds``)."""
     h = model.cfg.h
     m = valid.shape[1]
     state = model.warm_up(obs[:, :h])
+    if model.cfg.physics:
+        if world is None:
+            raise ValueError("a physics graph's roll-out loss needs each window's world")
+        state["world"] = world
     kl = obs.new_zeros(())
     if model.cfg.latent:
         seen = torch.cat([valid.new_ones(valid.shape[0], h), valid], dim=1)
@@ -83,7 +90,10 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
     gen = torch.Generator().manual_seed(p.seed)
     torch.manual_seed(p.seed)
     model.to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=p.lr)
+    physics = list(model.physics.parameters()) if model.cfg.physics else []
+    ids = {id(q) for q in physics}
+    opt = torch.optim.Adam([{"params": [q for q in model.parameters() if id(q) not in ids]},
+                            {"params": physics, "lr": p.physics_lr}], lr=p.lr)
     n_trans = int((train_eps.length - model.cfg.h).clamp_min(1).sum())
     per_epoch = max(1, math.ceil(n_trans / p.batch))
     best, best_score, waited, history = copy.deepcopy(model.state_dict()), math.inf, 0, []
@@ -93,8 +103,9 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
         model.train()
         losses = []
         for _ in range(per_epoch):
-            obs, u, valid = (t.to(device) for t in sample_windows(train_eps, p.batch, model.cfg.h, m, gen))
-            loss = rollout_loss(model, obs, u, valid, p.kl_weight)
+            obs, u, valid, e = (t.to(device) for t in sample_windows(train_eps, p.batch, model.cfg.h, m, gen, True))
+            world = model.physics.worlds(e) if model.cfg.physics else None
+            loss = rollout_loss(model, obs, u, valid, p.kl_weight, world)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), p.grad_clip)
@@ -120,3 +131,31 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
         model.load_state_dict(best)
     model.eval()
     return model, history
+
+
+def fit_worlds(model: DynamicsModel, eps: EpisodeSet, steps: int = 150, m: int = 16, batch: int = 64,
+               lr: float = 0.05, seed: int = 0) -> torch.Tensor:
+    """Worlds ``(E, 4)`` (``BrakingPhysics.worlds`` units) for episodes the physics graph was not trained on, fitted
+    by its roll-out likelihood over each episode's own windows with everything else frozen: the friction a new
+    recording shows (the open-loop validation replays each validation run in its own world)."""
+    ph = model.physics
+    raw = ph.world.detach().mean(0).repeat(len(eps), 1).requires_grad_(True)
+    opt = torch.optim.Adam([raw], lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    was = model.training
+    model.eval()
+    for q in model.parameters():
+        q.requires_grad_(False)
+    try:
+        with torch.enable_grad():  # also inside a validation under no_grad
+            for _ in range(steps):
+                obs, u, valid, e = (t.to(raw.device) for t in sample_windows(eps, batch, model.cfg.h, m, gen, True))
+                loss = rollout_loss(model, obs, u, valid, world=ph.w0 * raw[e].clamp(-LOG_RANGE, LOG_RANGE).exp())
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+    finally:
+        for q in model.parameters():
+            q.requires_grad_(True)
+        model.train(was)
+    return ph.w0 * raw.detach().clamp(-LOG_RANGE, LOG_RANGE).exp()

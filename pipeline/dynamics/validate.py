@@ -33,11 +33,15 @@ class Rollable(Protocol):
 
 
 @torch.no_grad()
-def rollout(model: Rollable, eps: EpisodeSet, h: int, device: str = "cpu") -> torch.Tensor:
-    """Predicted observations ``(E, T, 18)``: the first ``h`` are the real ones, the rest the model's."""
+def rollout(model: Rollable, eps: EpisodeSet, h: int, device: str = "cpu", worlds: torch.Tensor | None = None
+            ) -> torch.Tensor:
+    """Predicted observations ``(E, T, 18)``: the first ``h`` are the real ones, the rest the model's; a physics
+    graph replays each episode in ``worlds (E, 4)`` (``train.fit_worlds``), else in its worlds' mean."""
     obs, u = eps.obs.to(device), eps.u.to(device)
     pred = obs.clone()
     state = model.warm_up(obs[:, :h])
+    if worlds is not None:
+        state["world"] = worlds.to(device)
     cur = obs[:, h - 1]
     for t in range(h - 1, obs.shape[1] - 1):
         nxt, _, _ = model.predict(state, cur, u[:, t], obs[:, t + 1])

@@ -1,4 +1,5 @@
-"""Stage ``train_dynamics``: the causal-graph GRU model, its two baselines, and the validation the paper shows.
+"""Stage ``train_dynamics``: the causal-graph model (the paper's GRU modules, or with ``dynamics.graph: physics`` the
+braking car's equations for hydraulics, wheels and speed), its two baselines, and the validation the paper shows.
 
 Outputs ``data/dynamics/`` (``model.pt`` + ``config.json``, ``validation.json``/``.md`` — with the closed-loop check
 from the brake onset, ``closed_loop.py`` — ``horizon_errors.csv``,
@@ -24,9 +25,9 @@ from pipeline.dynamics import checkpoint
 from pipeline.dynamics.baselines import MLPEnsemble, train_ensemble
 from pipeline.dynamics.closed_loop import rule_by_surface
 from pipeline.dynamics.data import Normaliser, load_split
-from pipeline.dynamics.graph import draw
+from pipeline.dynamics.graph import GRAPHS, draw
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
-from pipeline.dynamics.train import train
+from pipeline.dynamics.train import fit_worlds, train
 from pipeline.dynamics.validate import GROUPS, HORIZONS, error_curve, metrics, plot_rollout, rollout
 from pipeline.fileio import atomic_dir, write_json, write_text
 
@@ -41,12 +42,20 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     device = cfg.resolved_device()
     train_eps, val_eps = load_split(decoded, "train"), load_split(decoded, "val")
     norm = Normaliser.fit(train_eps)
-    mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)
+    physics = cfg.graph == "physics"
+    mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, GRAPHS[cfg.graph], cfg.latent,
+                       tuple(train_eps.ids) if physics else (), cfg.substeps)
+    gru = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)  # the one-step baseline's
     manifest = read_manifest(decoded)
     digest = dataset_digest(manifest)
 
+    def replay(model) -> torch.Tensor:
+        """Open-loop predictions of the validation runs; a physics graph replays each in its own fitted world."""
+        own = fit_worlds(model, val_eps) if getattr(getattr(model, "cfg", None), "physics", False) else None
+        return rollout(model, val_eps, cfg.h, device, own)
+
     def val_score(model) -> float:
-        return metrics(rollout(model, val_eps, cfg.h, device), val_eps, cfg.h, norm.obs_std)["normalised_rmse@full"]
+        return metrics(replay(model), val_eps, cfg.h, norm.obs_std)["normalised_rmse@full"]
 
     with tracking.stage_run("train_dynamics", {"dynamics": params.get("dynamics", {})},
                             tags={"dataset_digest": digest, "device": device}) as run, atomic_dir(out) as tmp:
@@ -61,7 +70,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         if cfg.baselines:
             one = dataclasses.replace(cfg.train, m=1)
             torch.manual_seed(cfg.train.seed)
-            models["gru_one_step"], _ = train(DynamicsModel(mcfg, norm.state()), train_eps, one, val_score,
+            models["gru_one_step"], _ = train(DynamicsModel(gru, norm.state()), train_eps, one, val_score,
                                               log("gru_one_step"), device)
             ens = MLPEnsemble(cfg.h, norm.state(), cfg.ensemble_members)
             models["mlp_ensemble"] = train_ensemble(ens, train_eps, cfg.ensemble_epochs, cfg.train.batch,
@@ -69,7 +78,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         results, curves = {}, {}
         for name, model in models.items():
             model.eval()
-            pred = rollout(model, val_eps, cfg.h, device)
+            pred = replay(model)
             results[name] = metrics(pred, val_eps, cfg.h, norm.obs_std)
             curves[name] = error_curve(pred, val_eps, cfg.h, norm.obs_std)
             if name == "causal_gru":

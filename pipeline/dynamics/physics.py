@@ -1,0 +1,171 @@
+"""Physics where physics is known: the wheel and speed modules of the causal graph as a braking car's equations,
+with what the data must tell learned — the tyre's force–slip curve and friction level, the brake and tyre gains,
+the load transfer, the resistance (issue "A learned model that is right in closed loop from the brake onset").
+
+Per wheel ``i`` (speeds in m/s inside, contract units outside), with slip ``s_i = (v - w_i) / max(v, V_MIN)`` and
+the normalised tyre force ``f_i = psi_i mu_i(s_i)`` (``psi_i`` the wheel's share of the car's weight):
+
+- tyre: ``mu_i(s) = mu_side sign(s) [1 - exp(-a |s|) - b |s|]`` (Burckhardt's curve, ``|s| <= 1``), its peak
+  ``mu_side`` per side of the car (left, right: split friction) and its shape ``a, b`` per *world*;
+- body: ``dv/dt = -g sum_i f_i - c_0 - c_2 v^2`` (rolling resistance and drag: released brakes cannot
+  decelerate the car any further);
+- wheel: ``dw_i/dt = K_axle f_i - B_axle p_i + D_axle f_acc``, integrated semi-implicitly in the tyre's slip
+  stiffness over ``substeps`` sub-steps of the 20 ms control step (pressure interpolated linearly), and floored
+  at 0 (a brake holds a locked wheel, it cannot turn it backwards): a locked wheel slides at ``mu(1)``, below the
+  peak;
+- load: the front axle carries ``psi_f = psi_f0 + lambda (-a_x / g)`` (pitch under braking), split evenly by side;
+- ``ax``, the accelerometer, reads ``dv/dt`` at the end of the step plus a learned offset;
+- hydraulics (the pressure node): the master cylinder ``p_m = min(g (f_brake - f_0), p_max)``, and per valve code
+  the turbulent-orifice law ``dp/dt = k dp' / sqrt(|dp'| + p_reg)`` towards the master (no control, code 3: both
+  ways; increase, 1: up only), to the accumulator (decrease, 2: ``dp' = -p``) or none (hold, 0), rates per axle.
+
+A *world* is the friction seen in one recorded run: ``(mu_left, mu_right, a, b)``, one row per training episode,
+fitted with everything else by the model's roll-out likelihood. A model episode draws one recorded world and
+keeps it to its end (``draw``), so from the brake onset the model is one of the surfaces the car has shown, not a
+blend of them; the policy does not see it.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from pipeline.contract import (
+    DT_CONTROL,
+    KMH_PER_MS,
+    OBS_CHANNELS,
+    PRESSURE_CHANNELS,
+    WHEEL_SPEED_CHANNELS,
+    G,
+    Valve,
+)
+from pipeline.dynamics.graph import PHYSICS_PREDICTS as PREDICTS
+
+V_MIN = 1.0  #: m/s: below this the slip is taken relative to 1 m/s (the slip of a standing car is undefined)
+I_V, I_AX, I_FACC, I_FB = (OBS_CHANNELS.index(c) for c in ("v", "ax", "f_acc", "f_brake"))
+I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
+I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
+AXLE = torch.tensor([0, 0, 1, 1])  #: fl, fr, rl, rr -> front, rear
+SIDE = torch.tensor([0, 1, 0, 1])  #: fl, fr, rl, rr -> left, right
+#: starting values of the car's gains (generic C-segment car; every one is fitted): tyre-to-wheel gain r^2 m g / J
+#: (m/s² per unit of normalised force), brake gain r k / J (m/s² per MPa), drive gain (m/s² per N of pedal force)
+INIT = {"k": (1000.0, 1000.0), "b": (50.0, 50.0), "d": (1.0, 0.1), "psi_f0": 0.55, "transfer": 0.1, "c0": 0.1,
+        "c2": 4e-4}
+WORLD_INIT = (0.8, 0.8, 25.0, 0.4)  #: mu_left, mu_right, a, b before fitting
+#: starting values of the hydraulics (every one fitted): master gain (MPa/N), pedal preload (N), booster limit (MPa),
+#: orifice gains (MPa/s per sqrt(MPa)) of no control, increase and decrease
+HYD_INIT = {"gain": 0.03, "preload": 10.0, "p_max": 20.0, "k": (40.0, 5.0, 20.0)}
+P_REG = 0.05  #: orifice regularisation (MPa): the flow law is smooth at zero pressure difference
+LOG_RANGE = 4.0  #: every fitted gain stays within a factor exp(4) ~ 55 of its starting value
+
+
+def _gain(log_multiple: torch.Tensor) -> torch.Tensor:
+    """A fitted positive multiple of a starting value, within ``exp(+-LOG_RANGE)`` of it (a diverging fit cannot
+    overflow the equations)."""
+    return log_multiple.clamp(-LOG_RANGE, LOG_RANGE).exp()
+
+
+class BrakingPhysics(nn.Module):
+    """The physics node: ``worlds`` fitted worlds (one per training episode), ``substeps`` per control step."""
+
+    def __init__(self, worlds: int, substeps: int = 5) -> None:
+        super().__init__()
+        self.substeps = substeps
+        # every gain is positive: value = start * exp(parameter), the parameter starts at 0
+        self.log_k, self.log_b, self.log_d = (nn.Parameter(torch.zeros(2)) for _ in range(3))
+        self.log_c = nn.Parameter(torch.zeros(2))
+        self.psi_raw = nn.Parameter(torch.zeros(2))  # front static share, load transfer (logit / log)
+        self.ax_offset = nn.Parameter(torch.zeros(()))
+        self.log_std = nn.Parameter(torch.full((len(PREDICTS),), -1.0))  # of the normalised one-step deltas
+        self.log_mc = nn.Parameter(torch.zeros(3))  # master gain, preload, limit
+        self.log_orifice = nn.Parameter(torch.zeros(2, 3))  # per axle: no control, increase, decrease
+        self.p_log_std = nn.Parameter(torch.full((len(PRESSURE_CHANNELS),), -1.0))
+        self.register_buffer("mc0", torch.tensor((HYD_INIT["gain"], HYD_INIT["preload"], HYD_INIT["p_max"])),
+                             persistent=False)
+        self.register_buffer("orifice0", torch.tensor(HYD_INIT["k"]), persistent=False)
+        self.world = nn.Parameter(torch.zeros(max(worlds, 1), 4))  # log of WORLD_INIT multiples
+        self.register_buffer("k0", torch.tensor(INIT["k"]), persistent=False)
+        self.register_buffer("b0", torch.tensor(INIT["b"]), persistent=False)
+        self.register_buffer("d0", torch.tensor(INIT["d"]), persistent=False)
+        self.register_buffer("c00", torch.tensor((INIT["c0"], INIT["c2"])), persistent=False)
+        self.register_buffer("w0", torch.tensor(WORLD_INIT), persistent=False)
+        self.pool: torch.Tensor | None = None  #: worlds a draw may pick (None: all); see ``use_worlds``
+
+    # --- worlds -------------------------------------------------------------------------------------------
+    def worlds(self, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """World parameters ``(n, 4)`` in physical units (mu_left, mu_right, a, b) of ``rows`` (all when None)."""
+        w = self.world if rows is None else self.world[rows]
+        return self.w0 * _gain(w)
+
+    def use_worlds(self, rows: torch.Tensor | None) -> None:
+        """Restrict the draws to the worlds ``rows`` (e.g. one surface's recorded runs); None: every world."""
+        self.pool = None if rows is None else torch.as_tensor(rows, dtype=torch.long)
+
+    def draw(self, n: int, generator: torch.Generator | None, device: torch.device) -> torch.Tensor:
+        """Worlds for ``n`` new model episodes ``(n, 4)``: each one recorded world drawn uniformly from the pool
+        with ``generator``; without one the pool's mean world (the validation's open-loop replay)."""
+        pool = torch.arange(len(self.world), device=device) if self.pool is None else self.pool.to(device)
+        if generator is None:
+            return self.worlds(pool).mean(0, keepdim=True).expand(n, -1)
+        pick = torch.randint(len(pool), (n,), generator=generator, device=generator.device).to(device)
+        return self.worlds(pool[pick])
+
+    # --- the equations ------------------------------------------------------------------------------------
+    def tyre(self, s: torch.Tensor, world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``mu(s)`` and ``dmu/ds`` (>= 0 part) per wheel for slips ``s (B, 4)`` and worlds ``(B, 4)``."""
+        mu_side = world[:, :2][:, SIDE.to(s.device)]
+        a, b = world[:, 2:3], world[:, 3:4]
+        m = s.abs().clamp(max=1.0)
+        e = torch.exp(-a * m)
+        mu = mu_side * torch.sign(s) * (1.0 - e - b * m)
+        return mu, mu_side * (a * e - b).clamp_min(0.0)
+
+    def forward(self, obs: torch.Tensor, nxt: torch.Tensor, world: torch.Tensor) -> torch.Tensor:
+        """``PREDICTS`` at t+1 ``(B, 6)`` (contract units) from the observation at t ``obs (B, 18)``, the
+        pressures and driver inputs already known at t+1 in ``nxt (B, 18)`` and the episodes' worlds ``(B, 4)``."""
+        axle = AXLE.to(obs.device)
+        k, bgain, d = ((start * _gain(q))[axle] for start, q in ((self.k0, self.log_k), (self.b0, self.log_b),
+                                                                    (self.d0, self.log_d)))
+        c0, c2 = self.c00 * _gain(self.log_c)
+        psi_f0, transfer = torch.sigmoid(self.psi_raw[0] + 0.2), 0.1 * _gain(self.psi_raw[1])
+        v, w = obs[:, I_V] / KMH_PER_MS, obs[:, I_W] / KMH_PER_MS
+        ax = obs[:, I_AX]
+        p0, p1, f_acc = obs[:, I_P], nxt[:, I_P], nxt[:, [I_FACC]]
+        dt = DT_CONTROL / self.substeps
+        dv = torch.zeros_like(v)
+        for j in range(self.substeps):
+            p = p0 + (p1 - p0) * (j + 1) / self.substeps
+            front = (psi_f0 + transfer * (-ax / G)).clamp(0.2, 0.8)
+            psi = torch.stack([front, front, 1 - front, 1 - front], 1) / 2
+            ref = v.clamp_min(V_MIN)[:, None]
+            s = (v[:, None] - w) / ref
+            mu, slope = self.tyre(s, world)
+            f = psi * mu
+            dv = -G * f.sum(1) - torch.where(v > 0, c0 + c2 * v * v, torch.zeros_like(v))
+            dw = k * f - bgain * p + d * f_acc
+            stiff = k * psi * slope / ref  # -d(dw/dt)/dw: the tyre pulls the wheel back to the car's speed
+            w = (w + dt * dw / (1.0 + dt * stiff)).clamp_min(0.0)
+            v = (v + dt * dv).clamp_min(0.0)
+            ax = dv
+        return torch.cat([w * KMH_PER_MS, (v * KMH_PER_MS)[:, None], (dv + self.ax_offset)[:, None]], 1)
+
+    def pressures(self, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Wheel pressures at t+1 ``(B, 4)`` (MPa) from those at t in ``obs (B, 18)``, the valve codes ``u (B, 4)``
+        applied over the step and the pedal force at t+1 in ``nxt`` (the hydraulics in the module docstring)."""
+        gain, preload, p_max = self.mc0 * _gain(self.log_mc)
+        pm = (gain * (nxt[:, I_FB] - preload)).clamp(min=0.0)
+        pm = torch.minimum(pm, p_max)[:, None]
+        k = (self.orifice0 * _gain(self.log_orifice))[AXLE.to(obs.device)]  # (4, 3)
+        p = obs[:, I_P]
+        dt = DT_CONTROL / self.substeps
+        u = u.long()
+        for _ in range(self.substeps):
+            to_master = pm - p
+            flow = to_master / torch.sqrt(to_master.abs() + P_REG)
+            normal = p + dt * k[:, 0] * flow
+            normal = torch.where((normal - pm) * (p - pm) < 0, pm.expand_as(p), normal)  # never past the master
+            inc = torch.minimum(p + dt * k[:, 1] * flow.clamp_min(0.0), torch.maximum(p, pm))
+            dec = (p - dt * k[:, 2] * p / torch.sqrt(p + P_REG)).clamp_min(0.0)
+            p = torch.where(u == int(Valve.NO_CONTROL), normal, torch.where(
+                u == int(Valve.INCREASE), inc, torch.where(u == int(Valve.DECREASE), dec, p)))
+        return p.clamp_min(0.0)

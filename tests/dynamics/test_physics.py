@@ -1,0 +1,134 @@
+"""The physics graph (``pipeline/dynamics/physics.py``): what the braking car's equations guarantee whatever the
+fit — released brakes cannot decelerate the car beyond its resistance, a locked wheel slides below the friction
+peak, a model episode is one recorded world — and that the fit tells the surfaces apart."""
+
+import pytest
+import torch
+
+from pipeline.contract import OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, G, Valve
+from pipeline.dynamics import checkpoint
+from pipeline.dynamics.graph import PHYSICS_GRAPH, topological_order
+from pipeline.dynamics.model import DynamicsModel, ModelConfig
+from pipeline.dynamics.physics import INIT, PREDICTS, BrakingPhysics
+from pipeline.dynamics.train import rollout_loss
+
+I_V, I_AX = OBS_CHANNELS.index("v"), OBS_CHANNELS.index("ax")
+I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
+I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
+
+
+@pytest.fixture(autouse=True)
+def _no_grad():
+    with torch.no_grad():
+        yield
+
+
+def _obs(v_kmh=40.0, p=0.0, wheel=None, n=1):
+    o = torch.zeros(n, len(OBS_CHANNELS))
+    o[:, I_V] = v_kmh
+    o[:, I_W] = v_kmh if wheel is None else torch.as_tensor(wheel, dtype=torch.float32)
+    o[:, I_P] = p
+    return o
+
+
+def _world(mu=(1.0, 1.0), a=25.0, b=0.4, n=1):
+    return torch.tensor([[*mu, a, b]] * n)
+
+
+def test_released_brakes_decelerate_the_car_by_its_resistance_only():
+    ph = BrakingPhysics(worlds=1)
+    obs = _obs(40.0)
+    out = ph(obs, obs.clone(), _world())
+    v1, ax = out[0, PREDICTS.index("v")], out[0, PREDICTS.index("ax")]
+    c0, c2 = INIT["c0"], INIT["c2"]
+    resist = c0 + c2 * (40 / 3.6) ** 2
+    assert float(ax) == pytest.approx(-resist, abs=0.05)  # no slip, no tyre force: rolling resistance and drag
+    assert float(v1) == pytest.approx(40.0 - 3.6 * resist * 0.02, abs=0.01)
+    assert torch.allclose(out[0, :4], torch.full((4,), float(v1)), atol=0.05)  # the wheels roll with the car
+
+
+def test_a_locked_wheel_slides_below_the_friction_peak_and_cannot_turn_backwards():
+    ph = BrakingPhysics(worlds=1)
+    world = _world(mu=(1.0, 1.0))
+    obs = _obs(40.0, p=0.0)
+    for _ in range(30):  # 0.6 s at 15 MPa on every wheel
+        nxt = obs.clone()
+        nxt[:, I_P] = 15.0
+        out = ph(obs, nxt, world)
+        obs = nxt
+        obs[:, I_W], obs[:, I_V], obs[:, I_AX] = out[:, :4], out[:, 4], out[:, 5]
+    assert (obs[0, I_W] == 0.0).all()  # locked, not negative
+    a, b = 25.0, 0.4
+    locked_decel = G * (1.0 - torch.exp(torch.tensor(-a)) - b)  # mu(1) of the world
+    peak_s = torch.log(torch.tensor(a / b)) / a
+    peak_decel = G * (1.0 - torch.exp(-a * peak_s) - b * peak_s)
+    assert -float(obs[0, I_AX]) == pytest.approx(float(locked_decel) + INIT["c0"], rel=0.05)
+    assert -float(obs[0, I_AX]) < 0.7 * float(peak_decel)
+
+
+def test_a_lower_friction_world_brakes_less_and_split_friction_pulls_one_side():
+    ph = BrakingPhysics(worlds=1)
+    obs = _obs(40.0, p=2.0, wheel=[38.0] * 4)  # slip 0.05 on every wheel
+    nxt = obs.clone()
+    high, low = ph(obs, nxt, _world((1.0, 1.0))), ph(obs, nxt, _world((0.3, 0.3)))
+    assert float(low[0, 5]) > float(high[0, 5])  # ax: less deceleration on the lower-friction world
+    split = ph(obs, nxt, _world((1.0, 0.3)))
+    assert float(split[0, 0]) > float(split[0, 1])  # the left wheel is held at speed by more tyre force
+
+
+def test_the_hydraulics_follow_the_valve_codes_and_the_master_cylinder():
+    """Hold keeps the pressure, decrease empties the wheel towards 0, increase builds towards the master cylinder
+    and never above it, no control follows the master both ways (the valve codes of the data contract)."""
+    ph = BrakingPhysics(worlds=1)
+    obs = _obs(40.0, p=5.0)
+    nxt = obs.clone()
+    nxt[:, OBS_CHANNELS.index("f_brake")] = 400.0  # master 0.03 * (400 - 10) = 11.7 MPa at the starting gains
+    codes = torch.tensor([[int(Valve.HOLD), int(Valve.INCREASE), int(Valve.DECREASE), int(Valve.NO_CONTROL)]])
+    p = ph.pressures(obs, nxt, codes)[0]
+    assert float(p[0]) == 5.0 and 5.0 < float(p[1]) < float(p[3]) <= 11.7 and 0.0 <= float(p[2]) < 5.0
+    nxt[:, OBS_CHANNELS.index("f_brake")] = 0.0  # pedal released: the master is empty
+    p = ph.pressures(obs, nxt, codes)[0]
+    assert float(p[1]) == 5.0 and float(p[3]) < 5.0  # increase cannot lower it, no control empties it
+    many = obs.clone()
+    for _ in range(50):  # 1 s of decrease from 5 MPa
+        many[:, I_P] = ph.pressures(many, many, torch.full((1, 4), int(Valve.DECREASE)))
+    assert (many[0, I_P] < 0.1).all()
+
+
+def test_each_model_episode_draws_one_recorded_world_from_the_pool():
+    ph = BrakingPhysics(worlds=3)
+    with torch.no_grad():
+        ph.world.copy_(torch.log(torch.tensor([[1.25, 1.25, 1.0, 1.0], [0.5, 0.5, 1.0, 1.0],
+                                                [1.25, 0.5, 1.0, 1.0]])))
+    gen = torch.Generator().manual_seed(0)
+    drawn = ph.draw(64, gen, torch.device("cpu"))
+    mus = {round(float(m), 3) for m in drawn[:, 0]}
+    assert mus == {1.0, 0.4}  # each draw is one of the worlds, never a blend (0.8 * 1.25, 0.8 * 0.5)
+    ph.use_worlds(torch.tensor([1]))
+    assert torch.allclose(ph.draw(8, gen, torch.device("cpu"))[:, :2], torch.tensor(0.4))
+    ph.use_worlds(None)
+    mean = ph.draw(2, None, torch.device("cpu"))  # no generator: the pool's mean (open-loop replay)
+    assert float(mean[0, 0]) == pytest.approx((1.0 + 0.4 + 1.0) / 3)
+
+
+def test_a_physics_graph_model_rolls_out_saves_and_loads(tmp_path):
+    assert [n.name for n in topological_order(PHYSICS_GRAPH)] == ["hydraulics", "chassis", "body"]
+    cfg = ModelConfig(h=4, hidden=8, fc=(8,), graph=PHYSICS_GRAPH, worlds=("a", "b"))
+    model = DynamicsModel(cfg).eval()
+    window = _obs(30.0, n=2)[:, None].repeat(1, 4, 1)
+    window[..., OBS_CHANNELS.index("f_brake")] = 300.0
+    gen = torch.Generator().manual_seed(1)
+    state = model.warm_up(window, generator=gen)
+    u = torch.full((2, 4), 3)
+    nxt, mean, log_std = model.predict(state, window[:, -1], u, window[:, -1])
+    assert mean.shape == (2, 15) and (nxt[:, I_V] >= 0).all() and (nxt[:, I_W] >= 0).all()
+    assert set(model.advance(state, nxt)) == {"body", "world"}
+    with pytest.raises(ValueError, match="needs each window's world"):
+        rollout_loss(model, window.repeat(1, 2, 1), torch.full((2, 8, 4), 3), torch.ones(2, 4, dtype=torch.bool))
+    checkpoint.save(model, tmp_path / "m")
+    back = checkpoint.load(tmp_path / "m")
+    assert back.cfg.worlds == ("a", "b") and back.cfg.physics
+    state["world"] = back.physics.worlds(torch.tensor([0, 1]))
+    again = back.predict(dict(state), window[:, -1], u, window[:, -1])[0]
+    ref = model.predict(dict(state), window[:, -1], u, window[:, -1])[0]
+    assert torch.allclose(again, ref)
