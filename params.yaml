@@ -42,6 +42,8 @@ dynamics:
   fc: [128, 128]               # head layers (paper: FC(128, 128))
   dropout: 0.1
   latent: 0                    # per-episode latent (surface unknown at onset); 0 = the paper's model (bench/RESULTS.md)
+  graph: gru                   # gru = the paper's four GRU modules; physics = hydraulics, wheels, speed, yaw as equations (bench/RESULTS.md)
+  substeps: 5                  # physics graph only: sub-steps of its equations per 20 ms step
   kl_weight: 30.0              # latent only: weight of its KL term (1 = the ELBO)
   epochs: 30                   # paper profile: 1000
   batch: 128

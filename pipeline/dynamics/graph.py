@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pipeline.contract import DYNAMIC_CHANNELS, OPERATIONAL_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS
 
 BODY = ("ax", "ay", "az", "pitch_rate", "roll_rate", "yaw_rate")
-PHYSICS_PREDICTS = (*WHEEL_SPEED_CHANNELS, "v", "ax")  #: the physics node's outputs (``physics.PREDICTS``)
+PHYSICS_PREDICTS = (*WHEEL_SPEED_CHANNELS, "v", "ax", "yaw_rate")  #: the chassis node's outputs (``physics.py``)
 
 
 @dataclass(frozen=True)
@@ -39,13 +39,13 @@ GRAPH: tuple[Node, ...] = (
 )
 
 
-#: ``dynamics.graph: physics``: the pressure, wheel and speed modules (and ``ax``) replaced by the braking car's
-#: equations with fitted gains and per-run friction (``physics.py``); the rest of the body is still a GRU module
+#: ``dynamics.graph: physics``: the pressure, wheel and speed modules (and ``ax``, the yaw rate) replaced by the
+#: braking car's equations with fitted gains and per-run friction (``physics.py``); the rest of the body a GRU
 PHYSICS_GRAPH: tuple[Node, ...] = (
     Node("hydraulics", PRESSURE_CHANNELS, (), ("f_brake",), action=True, physics=True),
-    Node("chassis", PHYSICS_PREDICTS, (), (*PRESSURE_CHANNELS, "f_acc"), physics=True),
-    Node("body", BODY[1:], (*BODY, "v", *WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS, "steer"),
-         (*WHEEL_SPEED_CHANNELS, "v", "ax", *PRESSURE_CHANNELS, "steer")),
+    Node("chassis", PHYSICS_PREDICTS, (), (*PRESSURE_CHANNELS, "f_acc", "steer"), physics=True),
+    Node("body", BODY[1:-1], (*BODY, "v", *WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS, "steer"),
+         (*WHEEL_SPEED_CHANNELS, "v", "ax", "yaw_rate", *PRESSURE_CHANNELS, "steer")),
 )
 GRAPHS = {"gru": GRAPH, "physics": PHYSICS_GRAPH}
 

@@ -6,7 +6,7 @@ Per wheel ``i`` (speeds in m/s inside, contract units outside), with slip ``s_i 
 the normalised tyre force ``f_i = psi_i mu_i(s_i)`` (``psi_i`` the wheel's share of the car's weight):
 
 - tyre: ``mu_i(s) = mu_side sign(s) [1 - exp(-a |s|) - b |s|]`` (Burckhardt's curve, ``|s| <= 1``), its peak
-  ``mu_side`` per side of the car (left, right: split friction) and its shape ``a, b`` per *world*;
+  ``mu_side`` per side of the car (left, right: split friction) per *world*, its shape ``a, b`` one for all;
 - body: ``dv/dt = -g sum_i f_i - c_0 - c_2 v^2`` (rolling resistance and drag: released brakes cannot
   decelerate the car any further);
 - wheel: ``dw_i/dt = K_axle f_i - B_axle p_i + D_axle f_acc``, integrated semi-implicitly in the tyre's slip
@@ -15,11 +15,14 @@ the normalised tyre force ``f_i = psi_i mu_i(s_i)`` (``psi_i`` the wheel's share
   peak;
 - load: the front axle carries ``psi_f = psi_f0 + lambda (-a_x / g)`` (pitch under braking), split evenly by side;
 - ``ax``, the accelerometer, reads ``dv/dt`` at the end of the step plus a learned offset;
+- yaw: ``dr/dt = k_y (f_left - f_right) - (k_d / v) (r - k_s v steer)``: the yaw moment of the brake forces (left
+  wheels braking harder turn the car left) against the tyres' yaw damping, which pulls the yaw rate to the
+  steering's kinematic one and weakens with speed;
 - hydraulics (the pressure node): the master cylinder ``p_m = min(g (f_brake - f_0), p_max)``, and per valve code
   the turbulent-orifice law ``dp/dt = k dp' / sqrt(|dp'| + p_reg)`` towards the master (no control, code 3: both
   ways; increase, 1: up only), to the accumulator (decrease, 2: ``dp' = -p``) or none (hold, 0), rates per axle.
 
-A *world* is the friction seen in one recorded run: ``(mu_left, mu_right, a, b)``, one row per training episode,
+A *world* is the friction seen in one recorded run: ``(mu_left, mu_right)``, one row per training episode,
 fitted with everything else by the model's roll-out likelihood. A model episode draws one recorded world and
 keeps it to its end (``draw``), so from the brake onset the model is one of the surfaces the car has shown, not a
 blend of them; the policy does not see it.
@@ -42,7 +45,8 @@ from pipeline.contract import (
 from pipeline.dynamics.graph import PHYSICS_PREDICTS as PREDICTS
 
 V_MIN = 1.0  #: m/s: below this the slip is taken relative to 1 m/s (the slip of a standing car is undefined)
-I_V, I_AX, I_FACC, I_FB = (OBS_CHANNELS.index(c) for c in ("v", "ax", "f_acc", "f_brake"))
+I_V, I_AX, I_FACC, I_FB, I_YAW, I_STEER = (OBS_CHANNELS.index(c) for c in ("v", "ax", "f_acc", "f_brake",
+                                                                          "yaw_rate", "steer"))
 I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
 I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
 AXLE = torch.tensor([0, 0, 1, 1])  #: fl, fr, rl, rr -> front, rear
@@ -50,8 +54,10 @@ SIDE = torch.tensor([0, 1, 0, 1])  #: fl, fr, rl, rr -> left, right
 #: starting values of the car's gains (generic C-segment car; every one is fitted): tyre-to-wheel gain r^2 m g / J
 #: (m/s² per unit of normalised force), brake gain r k / J (m/s² per MPa), drive gain (m/s² per N of pedal force)
 INIT = {"k": (1000.0, 1000.0), "b": (50.0, 50.0), "d": (1.0, 0.1), "psi_f0": 0.55, "transfer": 0.1, "c0": 0.1,
-        "c2": 4e-4}
-WORLD_INIT = (0.8, 0.8, 25.0, 0.4)  #: mu_left, mu_right, a, b before fitting
+        "c2": 4e-4, "yaw": (2.0, 20.0, 1 / (15.5 * 2.68))}  # yaw: k_y (rad/s² per g), k_d (m/s²), k_s (1/m)
+WORLD_INIT = (0.8, 0.8)  #: mu_left, mu_right before fitting
+SHAPE_INIT = (25.0, 0.4)  #: the tyre curve's a, b before fitting (one shape for every world: a run that locks its
+#: wheels shows only mu(1), and a shape of its own would trade its peak against its fall-off)
 #: starting values of the hydraulics (every one fitted): master gain (MPa/N), pedal preload (N), booster limit (MPa),
 #: orifice gains (MPa/s per sqrt(MPa)) of no control, increase and decrease
 HYD_INIT = {"gain": 0.03, "preload": 10.0, "p_max": 20.0, "k": (40.0, 5.0, 20.0)}
@@ -75,6 +81,7 @@ class BrakingPhysics(nn.Module):
         self.log_k, self.log_b, self.log_d = (nn.Parameter(torch.zeros(2)) for _ in range(3))
         self.log_c = nn.Parameter(torch.zeros(2))
         self.psi_raw = nn.Parameter(torch.zeros(2))  # front static share, load transfer (logit / log)
+        self.log_yaw = nn.Parameter(torch.zeros(3))  # yaw moment gain, yaw damping, steering gain
         self.ax_offset = nn.Parameter(torch.zeros(()))
         self.log_std = nn.Parameter(torch.full((len(PREDICTS),), -1.0))  # of the normalised one-step deltas
         self.log_mc = nn.Parameter(torch.zeros(3))  # master gain, preload, limit
@@ -83,17 +90,20 @@ class BrakingPhysics(nn.Module):
         self.register_buffer("mc0", torch.tensor((HYD_INIT["gain"], HYD_INIT["preload"], HYD_INIT["p_max"])),
                              persistent=False)
         self.register_buffer("orifice0", torch.tensor(HYD_INIT["k"]), persistent=False)
-        self.world = nn.Parameter(torch.zeros(max(worlds, 1), 4))  # log of WORLD_INIT multiples
+        self.world = nn.Parameter(torch.zeros(max(worlds, 1), len(WORLD_INIT)))  # log of WORLD_INIT multiples
+        self.shape = nn.Parameter(torch.zeros(2))  # log of SHAPE_INIT multiples
         self.register_buffer("k0", torch.tensor(INIT["k"]), persistent=False)
         self.register_buffer("b0", torch.tensor(INIT["b"]), persistent=False)
         self.register_buffer("d0", torch.tensor(INIT["d"]), persistent=False)
         self.register_buffer("c00", torch.tensor((INIT["c0"], INIT["c2"])), persistent=False)
+        self.register_buffer("yaw0", torch.tensor(INIT["yaw"]), persistent=False)
         self.register_buffer("w0", torch.tensor(WORLD_INIT), persistent=False)
+        self.register_buffer("shape0", torch.tensor(SHAPE_INIT), persistent=False)
         self.pool: torch.Tensor | None = None  #: worlds a draw may pick (None: all); see ``use_worlds``
 
     # --- worlds -------------------------------------------------------------------------------------------
     def worlds(self, rows: torch.Tensor | None = None) -> torch.Tensor:
-        """World parameters ``(n, 4)`` in physical units (mu_left, mu_right, a, b) of ``rows`` (all when None)."""
+        """World parameters ``(n, 2)`` (mu_left, mu_right) of ``rows`` (all when None)."""
         w = self.world if rows is None else self.world[rows]
         return self.w0 * _gain(w)
 
@@ -102,7 +112,7 @@ class BrakingPhysics(nn.Module):
         self.pool = None if rows is None else torch.as_tensor(rows, dtype=torch.long)
 
     def draw(self, n: int, generator: torch.Generator | None, device: torch.device) -> torch.Tensor:
-        """Worlds for ``n`` new model episodes ``(n, 4)``: each one recorded world drawn uniformly from the pool
+        """Worlds for ``n`` new model episodes ``(n, 2)``: each one recorded world drawn uniformly from the pool
         with ``generator``; without one the pool's mean world (the validation's open-loop replay)."""
         pool = torch.arange(len(self.world), device=device) if self.pool is None else self.pool.to(device)
         if generator is None:
@@ -112,25 +122,28 @@ class BrakingPhysics(nn.Module):
 
     # --- the equations ------------------------------------------------------------------------------------
     def tyre(self, s: torch.Tensor, world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``mu(s)`` and ``dmu/ds`` (>= 0 part) per wheel for slips ``s (B, 4)`` and worlds ``(B, 4)``."""
-        mu_side = world[:, :2][:, SIDE.to(s.device)]
-        a, b = world[:, 2:3], world[:, 3:4]
+        """``mu(s)`` and ``dmu/ds`` (>= 0 part) per wheel for slips ``s (B, 4)`` and worlds ``(B, 2)``."""
+        mu_side = world[:, SIDE.to(s.device)]
+        a, b = self.shape0 * _gain(self.shape)
         m = s.abs().clamp(max=1.0)
         e = torch.exp(-a * m)
         mu = mu_side * torch.sign(s) * (1.0 - e - b * m)
         return mu, mu_side * (a * e - b).clamp_min(0.0)
 
     def forward(self, obs: torch.Tensor, nxt: torch.Tensor, world: torch.Tensor) -> torch.Tensor:
-        """``PREDICTS`` at t+1 ``(B, 6)`` (contract units) from the observation at t ``obs (B, 18)``, the
-        pressures and driver inputs already known at t+1 in ``nxt (B, 18)`` and the episodes' worlds ``(B, 4)``."""
+        """``PREDICTS`` at t+1 ``(B, 7)`` (contract units) from the observation at t ``obs (B, 18)``, the
+        pressures and driver inputs already known at t+1 in ``nxt (B, 18)`` and the episodes' worlds ``(B, 2)``."""
         axle = AXLE.to(obs.device)
         k, bgain, d = ((start * _gain(q))[axle] for start, q in ((self.k0, self.log_k), (self.b0, self.log_b),
                                                                     (self.d0, self.log_d)))
         c0, c2 = self.c00 * _gain(self.log_c)
         psi_f0, transfer = torch.sigmoid(self.psi_raw[0] + 0.2), 0.1 * _gain(self.psi_raw[1])
+        k_y, k_d, k_s = self.yaw0 * _gain(self.log_yaw)
         v, w = obs[:, I_V] / KMH_PER_MS, obs[:, I_W] / KMH_PER_MS
-        ax = obs[:, I_AX]
+        ax, r = obs[:, I_AX], obs[:, I_YAW]
         p0, p1, f_acc = obs[:, I_P], nxt[:, I_P], nxt[:, [I_FACC]]
+        steer = nxt[:, I_STEER].clone()  # nxt is written further on
+        left = (SIDE == 0).to(obs.device)
         dt = DT_CONTROL / self.substeps
         dv = torch.zeros_like(v)
         for j in range(self.substeps):
@@ -145,9 +158,12 @@ class BrakingPhysics(nn.Module):
             dw = k * f - bgain * p + d * f_acc
             stiff = k * psi * slope / ref  # -d(dw/dt)/dw: the tyre pulls the wheel back to the car's speed
             w = (w + dt * dw / (1.0 + dt * stiff)).clamp_min(0.0)
+            damp = k_d / ref[:, 0]  # 1/s, implicit: the damping is stiff at low speed
+            moment = k_y * (f[:, left].sum(1) - f[:, ~left].sum(1))
+            r = (r + dt * (moment + damp * k_s * v * steer)) / (1.0 + dt * damp)
             v = (v + dt * dv).clamp_min(0.0)
             ax = dv
-        return torch.cat([w * KMH_PER_MS, (v * KMH_PER_MS)[:, None], (dv + self.ax_offset)[:, None]], 1)
+        return torch.cat([w * KMH_PER_MS, (v * KMH_PER_MS)[:, None], (dv + self.ax_offset)[:, None], r[:, None]], 1)
 
     def pressures(self, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """Wheel pressures at t+1 ``(B, 4)`` (MPa) from those at t in ``obs (B, 18)``, the valve codes ``u (B, 4)``

@@ -51,7 +51,7 @@ def horizon(epoch: int, p: TrainParams) -> int:
 def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid: torch.Tensor,
                  kl_weight: float = 1.0, world: torch.Tensor | None = None) -> torch.Tensor:
     """Mean NLL over the ``m`` roll-out steps of windows from :func:`sample_windows` (plus the latent's KL); a
-    physics graph rolls each window out in its own episode's world (``world (B, 4)``, ``BrakingPhysics.worlds``)."""
+    physics graph rolls each window out in its own episode's world (``world (B, 2)``, ``BrakingPhysics.worlds``)."""
     h = model.cfg.h
     m = valid.shape[1]
     state = model.warm_up(obs[:, :h])
@@ -133,9 +133,9 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
     return model, history
 
 
-def fit_worlds(model: DynamicsModel, eps: EpisodeSet, steps: int = 150, m: int = 16, batch: int = 64,
-               lr: float = 0.05, seed: int = 0) -> torch.Tensor:
-    """Worlds ``(E, 4)`` (``BrakingPhysics.worlds`` units) for episodes the physics graph was not trained on, fitted
+def fit_worlds(model: DynamicsModel, eps: EpisodeSet, steps: int = 60, m: int = 4, batch: int = 64,
+               lr: float = 0.1, seed: int = 0) -> torch.Tensor:
+    """Worlds ``(E, 2)`` (``BrakingPhysics.worlds`` units) for episodes the physics graph was not trained on, fitted
     by its roll-out likelihood over each episode's own windows with everything else frozen: the friction a new
     recording shows (the open-loop validation replays each validation run in its own world)."""
     ph = model.physics

@@ -17,8 +17,8 @@ I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
 I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
 
 
-@pytest.fixture(autouse=True)
-def _no_grad():
+@pytest.fixture
+def no_grad():
     with torch.no_grad():
         yield
 
@@ -31,11 +31,11 @@ def _obs(v_kmh=40.0, p=0.0, wheel=None, n=1):
     return o
 
 
-def _world(mu=(1.0, 1.0), a=25.0, b=0.4, n=1):
-    return torch.tensor([[*mu, a, b]] * n)
+def _world(mu=(1.0, 1.0), n=1):
+    return torch.tensor([list(mu)] * n)
 
 
-def test_released_brakes_decelerate_the_car_by_its_resistance_only():
+def test_released_brakes_decelerate_the_car_by_its_resistance_only(no_grad):
     ph = BrakingPhysics(worlds=1)
     obs = _obs(40.0)
     out = ph(obs, obs.clone(), _world())
@@ -47,7 +47,7 @@ def test_released_brakes_decelerate_the_car_by_its_resistance_only():
     assert torch.allclose(out[0, :4], torch.full((4,), float(v1)), atol=0.05)  # the wheels roll with the car
 
 
-def test_a_locked_wheel_slides_below_the_friction_peak_and_cannot_turn_backwards():
+def test_a_locked_wheel_slides_below_the_friction_peak_and_cannot_turn_backwards(no_grad):
     ph = BrakingPhysics(worlds=1)
     world = _world(mu=(1.0, 1.0))
     obs = _obs(40.0, p=0.0)
@@ -58,7 +58,7 @@ def test_a_locked_wheel_slides_below_the_friction_peak_and_cannot_turn_backwards
         obs = nxt
         obs[:, I_W], obs[:, I_V], obs[:, I_AX] = out[:, :4], out[:, 4], out[:, 5]
     assert (obs[0, I_W] == 0.0).all()  # locked, not negative
-    a, b = 25.0, 0.4
+    a, b = 25.0, 0.4  # the tyre shape's starting values (SHAPE_INIT)
     locked_decel = G * (1.0 - torch.exp(torch.tensor(-a)) - b)  # mu(1) of the world
     peak_s = torch.log(torch.tensor(a / b)) / a
     peak_decel = G * (1.0 - torch.exp(-a * peak_s) - b * peak_s)
@@ -66,7 +66,7 @@ def test_a_locked_wheel_slides_below_the_friction_peak_and_cannot_turn_backwards
     assert -float(obs[0, I_AX]) < 0.7 * float(peak_decel)
 
 
-def test_a_lower_friction_world_brakes_less_and_split_friction_pulls_one_side():
+def test_a_lower_friction_world_brakes_less_and_split_friction_turns_the_car_to_its_high_side(no_grad):
     ph = BrakingPhysics(worlds=1)
     obs = _obs(40.0, p=2.0, wheel=[38.0] * 4)  # slip 0.05 on every wheel
     nxt = obs.clone()
@@ -74,9 +74,13 @@ def test_a_lower_friction_world_brakes_less_and_split_friction_pulls_one_side():
     assert float(low[0, 5]) > float(high[0, 5])  # ax: less deceleration on the lower-friction world
     split = ph(obs, nxt, _world((1.0, 0.3)))
     assert float(split[0, 0]) > float(split[0, 1])  # the left wheel is held at speed by more tyre force
+    yaw = PREDICTS.index("yaw_rate")
+    assert float(high[0, yaw]) == 0.0 and float(split[0, yaw]) > 0.0  # the high-friction left side turns it left
+    mirrored = ph(obs, nxt, _world((0.3, 1.0)))
+    assert float(mirrored[0, yaw]) == pytest.approx(-float(split[0, yaw]))
 
 
-def test_the_hydraulics_follow_the_valve_codes_and_the_master_cylinder():
+def test_the_hydraulics_follow_the_valve_codes_and_the_master_cylinder(no_grad):
     """Hold keeps the pressure, decrease empties the wheel towards 0, increase builds towards the master cylinder
     and never above it, no control follows the master both ways (the valve codes of the data contract)."""
     ph = BrakingPhysics(worlds=1)
@@ -95,11 +99,10 @@ def test_the_hydraulics_follow_the_valve_codes_and_the_master_cylinder():
     assert (many[0, I_P] < 0.1).all()
 
 
-def test_each_model_episode_draws_one_recorded_world_from_the_pool():
+def test_each_model_episode_draws_one_recorded_world_from_the_pool(no_grad):
     ph = BrakingPhysics(worlds=3)
     with torch.no_grad():
-        ph.world.copy_(torch.log(torch.tensor([[1.25, 1.25, 1.0, 1.0], [0.5, 0.5, 1.0, 1.0],
-                                                [1.25, 0.5, 1.0, 1.0]])))
+        ph.world.copy_(torch.log(torch.tensor([[1.25, 1.25], [0.5, 0.5], [1.25, 0.5]])))
     gen = torch.Generator().manual_seed(0)
     drawn = ph.draw(64, gen, torch.device("cpu"))
     mus = {round(float(m), 3) for m in drawn[:, 0]}
@@ -111,7 +114,7 @@ def test_each_model_episode_draws_one_recorded_world_from_the_pool():
     assert float(mean[0, 0]) == pytest.approx((1.0 + 0.4 + 1.0) / 3)
 
 
-def test_a_physics_graph_model_rolls_out_saves_and_loads(tmp_path):
+def test_a_physics_graph_model_rolls_out_saves_and_loads(tmp_path, no_grad):
     assert [n.name for n in topological_order(PHYSICS_GRAPH)] == ["hydraulics", "chassis", "body"]
     cfg = ModelConfig(h=4, hidden=8, fc=(8,), graph=PHYSICS_GRAPH, worlds=("a", "b"))
     model = DynamicsModel(cfg).eval()
@@ -132,3 +135,67 @@ def test_a_physics_graph_model_rolls_out_saves_and_loads(tmp_path):
     again = back.predict(dict(state), window[:, -1], u, window[:, -1])[0]
     ref = model.predict(dict(state), window[:, -1], u, window[:, -1])[0]
     assert torch.allclose(again, ref)
+
+
+def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(dataset, episodes, norm, seeded):
+    """Fitted on the small dataset (asphalt rule, asphalt random, wet-basalt random), both asphalt runs' worlds
+    carry more friction than the basalt run's; a surface's closed loop draws only its own runs' worlds, and a run
+    the model never saw gets a world of its own."""
+    import numpy as np
+
+    from pipeline.dataset import read_manifest
+    from pipeline.dynamics.closed_loop import surface_worlds
+    from pipeline.dynamics.data import sample_windows
+    from pipeline.dynamics.train import fit_worlds
+
+    tr, val = episodes
+    model = DynamicsModel(ModelConfig(h=20, hidden=16, fc=(16,), dropout=0.0, graph=PHYSICS_GRAPH,
+                                      worlds=tuple(tr.ids)), norm)
+    opt = torch.optim.Adam([{"params": [q for n, q in model.named_parameters() if not n.startswith("physics.")]},
+                            {"params": model.physics.parameters(), "lr": 3e-2}], lr=1e-3)
+    gen = torch.Generator().manual_seed(0)
+    with torch.enable_grad():
+        for _ in range(150):
+            obs, u, valid, e = sample_windows(tr, 64, 20, 4, gen, True)
+            loss = rollout_loss(model, obs, u, valid, world=model.physics.worlds(e))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    man = read_manifest(dataset).set_index("episode_id")
+    surfaces = [man.loc[i, "surface"] for i in tr.ids]
+    mu = model.physics.worlds().mean(1)
+    low = surfaces.index("low")
+    assert all(float(mu[i]) > float(mu[low]) for i, s in enumerate(surfaces) if s == "high")
+    with surface_worlds(model, man.reset_index(), "high"):
+        drawn = model.physics.draw(32, torch.Generator().manual_seed(1), torch.device("cpu"))
+    highs = model.physics.worlds(torch.tensor([i for i, s in enumerate(surfaces) if s == "high"]))
+    assert all(any(torch.allclose(d, h_) for h_ in highs) for d in drawn)
+    assert model.physics.pool is None  # every world again after the block
+    own = fit_worlds(model, val, steps=30)
+    assert own.shape == (1, 2) and np.isfinite(own.numpy()).all()
+
+
+def test_the_stage_trains_validates_and_saves_a_physics_graph(dataset, episodes, mlflow_home, tmp_path):
+    """``dynamics.graph: physics`` through the ``train_dynamics`` stage (real MLflow, the small dataset): the
+    validation replays each validation run in a world fitted to it, the closed loop runs on the split-friction
+    validation run (no training run on that surface: every world), and the saved model loads with its worlds."""
+    import json
+
+    import yaml
+
+    from pipeline.stages import train_dynamics
+
+    params = {"dynamics": {"graph": "physics", "hidden": 16, "fc": [16], "epochs": 2, "m": 3, "eval_every": 1,
+                           "baselines": False, "plots": 1, "threads": 1, "device": "cpu"}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    out, metrics_path = tmp_path / "dynamics", tmp_path / "metrics.json"
+    results = train_dynamics.run(tmp_path / "params.yaml", dataset, out, metrics_path)
+    assert set(results) == {"causal_gru"} and results["causal_gru"]["normalised_rmse@full"] > 0
+    assert {k.split(".")[1] for k in results["causal_gru"] if k.startswith("closed_loop.")} == {"split"}
+    back = checkpoint.load(out)
+    assert back.cfg.physics and back.cfg.worlds == tuple(episodes[0].ids)
+    assert "causal_gru.closed_loop.split.stop_s_model" in json.loads(metrics_path.read_text())
+    with pytest.raises(ValueError, match="graph 'newton' unknown; known: gru, physics"):
+        params["dynamics"]["graph"] = "newton"
+        (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+        train_dynamics.run(tmp_path / "params.yaml", dataset, out, metrics_path)
