@@ -116,7 +116,7 @@ class BrakingPhysics(nn.Module):
         with ``generator``; without one the pool's mean world (the validation's open-loop replay)."""
         pool = torch.arange(len(self.world), device=device) if self.pool is None else self.pool.to(device)
         if generator is None:
-            return self.worlds(pool).mean(0, keepdim=True).expand(n, -1)
+            return self.worlds(pool).mean(0, keepdim=True).repeat(n, 1)
         pick = torch.randint(len(pool), (n,), generator=generator, device=generator.device).to(device)
         return self.worlds(pool[pick])
 
@@ -172,7 +172,7 @@ class BrakingPhysics(nn.Module):
         pm = (gain * (nxt[:, I_FB] - preload)).clamp(min=0.0)
         pm = torch.minimum(pm, p_max)[:, None]
         k = (self.orifice0 * _gain(self.log_orifice))[AXLE.to(obs.device)]  # (4, 3)
-        p = obs[:, I_P]
+        p = obs[:, I_P].clamp_min(0.0)  # a real sensor can read a little below 0
         dt = DT_CONTROL / self.substeps
         u = u.long()
         for _ in range(self.substeps):

@@ -142,7 +142,7 @@ def fit_worlds(model: DynamicsModel, eps: EpisodeSet, steps: int = 60, m: int = 
     raw = ph.world.detach().mean(0).repeat(len(eps), 1).requires_grad_(True)
     opt = torch.optim.Adam([raw], lr=lr)
     gen = torch.Generator().manual_seed(seed)
-    was = model.training
+    was, flags = model.training, [q.requires_grad for q in model.parameters()]
     model.eval()
     for q in model.parameters():
         q.requires_grad_(False)
@@ -155,7 +155,7 @@ def fit_worlds(model: DynamicsModel, eps: EpisodeSet, steps: int = 60, m: int = 
                 loss.backward()
                 opt.step()
     finally:
-        for q in model.parameters():
-            q.requires_grad_(True)
+        for q, flag in zip(model.parameters(), flags, strict=True):
+            q.requires_grad_(flag)
         model.train(was)
     return ph.w0 * raw.detach().clamp(-LOG_RANGE, LOG_RANGE).exp()

@@ -93,7 +93,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         write_json(tmp / "validation.json", results)
         write_text(tmp / "validation.md", comparison_table(results))
         _write_curves(tmp / "horizon_errors.csv", curves)
-        draw(str(tmp / "causal_graph.png"))
+        draw(str(tmp / "causal_graph.png"), mcfg.graph)
         flat = {f"{m}.{k}": v for m, r in results.items() for k, v in r.items()}
         mlflow.log_metrics({k.replace("@", "_at_"): v for k, v in flat.items()})
         for f in ["validation.json", "validation.md", "horizon_errors.csv", "causal_graph.png"]:

@@ -105,8 +105,8 @@ def test_each_model_episode_draws_one_recorded_world_from_the_pool(no_grad):
         ph.world.copy_(torch.log(torch.tensor([[1.25, 1.25], [0.5, 0.5], [1.25, 0.5]])))
     gen = torch.Generator().manual_seed(0)
     drawn = ph.draw(64, gen, torch.device("cpu"))
-    mus = {round(float(m), 3) for m in drawn[:, 0]}
-    assert mus == {1.0, 0.4}  # each draw is one of the worlds, never a blend (0.8 * 1.25, 0.8 * 0.5)
+    rows = {tuple(round(float(x), 3) for x in d) for d in drawn}
+    assert rows == {(1.0, 1.0), (0.4, 0.4), (1.0, 0.4)}  # each draw one whole world, every one drawn, no blend
     ph.use_worlds(torch.tensor([1]))
     assert torch.allclose(ph.draw(8, gen, torch.device("cpu"))[:, :2], torch.tensor(0.4))
     ph.use_worlds(None)
@@ -128,6 +128,8 @@ def test_a_physics_graph_model_rolls_out_saves_and_loads(tmp_path, no_grad):
     assert set(model.advance(state, nxt)) == {"body", "world"}
     with pytest.raises(ValueError, match="needs each window's world"):
         rollout_loss(model, window.repeat(1, 2, 1), torch.full((2, 8, 4), 3), torch.ones(2, 4, dtype=torch.bool))
+    model.physics.world.copy_(torch.tensor([[0.2, -0.3], [-0.5, 0.1]]))  # fitted-looking values, not the start
+    model.physics.log_orifice.copy_(torch.full((2, 3), 0.4))
     checkpoint.save(model, tmp_path / "m")
     back = checkpoint.load(tmp_path / "m")
     assert back.cfg.worlds == ("a", "b") and back.cfg.physics
@@ -172,7 +174,9 @@ def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(
     assert all(any(torch.allclose(d, h_) for h_ in highs) for d in drawn)
     assert model.physics.pool is None  # every world again after the block
     own = fit_worlds(model, val, steps=30)
-    assert own.shape == (1, 2) and np.isfinite(own.numpy()).all()
+    start = model.physics.w0 * model.physics.world.detach().mean(0).exp()
+    assert own.shape == (1, 2) and np.isfinite(own.numpy()).all() and not torch.allclose(own[0], start, atol=1e-3)
+    assert all(q.requires_grad for q in model.parameters())  # the fit froze the model only while it ran
 
 
 def test_the_stage_trains_validates_and_saves_a_physics_graph(dataset, episodes, mlflow_home, tmp_path):
