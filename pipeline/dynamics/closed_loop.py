@@ -10,7 +10,7 @@ policy against the simulated car; this check measures it at training time, on th
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import numpy as np
@@ -27,20 +27,28 @@ I_AX = OBS_CHANNELS.index("ax")
 
 
 @contextmanager
-def surface_worlds(model: Rollable, manifest: pd.DataFrame, surface: str | None) -> Iterator[None]:
-    """Within the block a physics graph draws only the worlds fitted on ``surface``'s training runs (manifest
-    column ``surface``; the car on that surface); every world again after it. Other models: nothing changes."""
+def surface_worlds(model: Rollable, surface: str | None) -> Iterator[None]:
+    """Within the block a physics graph draws only the worlds fitted on ``surface``'s training runs (its
+    ``cfg.surfaces``, the recorded surface labels: the car on that surface); every world again after it. Other
+    models, no surface, or one the model has no world of: nothing changes."""
     cfg = getattr(model, "cfg", None)
-    if not getattr(cfg, "physics", False) or surface is None:
+    rows = [i for i, s in enumerate(getattr(cfg, "surfaces", ())) if s == surface]
+    if not getattr(cfg, "physics", False) or not rows:
         yield
         return
-    surfaces = manifest.set_index("episode_id")["surface"].reindex(list(cfg.worlds))
-    rows = np.flatnonzero((surfaces == surface).to_numpy())
-    model.physics.use_worlds(torch.as_tensor(rows) if len(rows) else None)
+    model.physics.use_worlds(torch.as_tensor(rows))
     try:
         yield
     finally:
         model.physics.use_worlds(None)
+
+
+def controller_act(controller: Controller, n: int, device: str = "cpu"
+                   ) -> Callable[[torch.Tensor], torch.Tensor]:
+    """A car controller as the act function of ``n`` model episodes (reset for them): the valve codes ``(n, 4)``
+    from the newest observation of each window ``(n, h, 18)``."""
+    controller.reset(np.arange(n, dtype=np.uint64))
+    return lambda w: torch.as_tensor(controller.act(w[:, -1].cpu().numpy()), device=device)
 
 
 def recorded(eps: EpisodeSet, start: torch.Tensor) -> dict[str, np.ndarray]:
@@ -66,9 +74,7 @@ def closed_loop(model: Rollable, eps: EpisodeSet, h: int, controller: Controller
                      eps.length.repeat(draws))
     env = ModelEnv(model, rep, h, n, h_max, v_eps=V_EPS, device=device)
     window = env.reset_at(torch.arange(n, device=device), onset_index(rep.obs, h).to(device))
-    controller.reset(np.arange(n, dtype=np.uint64))
-    obs, running = env.run(window, lambda w: torch.as_tensor(controller.act(w[:, -1].cpu().numpy()), device=device),
-                           h_max)
+    obs, running = env.run(window, controller_act(controller, n, device), h_max)
     steps = running.sum(1)
     ax = torch.where(running, obs[..., I_AX], 0.0).sum(1) / steps
     return {"ax": ax.cpu().numpy(), "stop_s": (steps * DT_CONTROL).cpu().numpy()}
@@ -87,7 +93,7 @@ def rule_by_surface(model: Rollable, eps: EpisodeSet, manifest: pd.DataFrame, h:
     for surface in sorted(meta.loc[meta["controller"] == "rule", "surface"].unique()):
         idx = np.flatnonzero((meta["controller"] == "rule").to_numpy() & (meta["surface"] == surface).to_numpy())
         sub = EpisodeSet([eps.ids[i] for i in idx], eps.obs[idx], eps.u[idx], eps.length[idx])
-        with surface_worlds(model, manifest, surface):
+        with surface_worlds(model, surface):
             model_side = closed_loop(model, sub, h, RuleController(), h_max, device)
         rec = recorded(sub, onset_index(sub.obs, h))
         for k in ("ax", "stop_s"):

@@ -19,14 +19,14 @@ PHYSICS_PREDICTS = (*WHEEL_SPEED_CHANNELS, "v", "ax", "yaw_rate")  #: the chassi
 @dataclass(frozen=True)
 class Node:
     """One module: what it predicts, its history parents, its parents at t+1, whether it sees the action, and
-    whether it is the braking car's equations (``physics.py``) rather than a GRU."""
+    which of the braking car's equations computes it (``physics.py``), if not a GRU."""
 
     name: str
     predicts: tuple[str, ...]
     history: tuple[str, ...]
     next_inputs: tuple[str, ...]
     action: bool = False
-    physics: bool = False  #: computed by ``physics.BrakingPhysics`` (its equations, fitted gains) instead of a GRU
+    physics: str = ""  #: ``physics.EQUATIONS`` name ("hydraulics", "chassis") of the equations instead of a GRU
 
 
 GRAPH: tuple[Node, ...] = (
@@ -42,8 +42,8 @@ GRAPH: tuple[Node, ...] = (
 #: ``dynamics.graph: physics``: the pressure, wheel and speed modules (and ``ax``, the yaw rate) replaced by the
 #: braking car's equations with fitted gains and per-run friction (``physics.py``); the rest of the body a GRU
 PHYSICS_GRAPH: tuple[Node, ...] = (
-    Node("hydraulics", PRESSURE_CHANNELS, (), ("f_brake",), action=True, physics=True),
-    Node("chassis", PHYSICS_PREDICTS, (), (*PRESSURE_CHANNELS, "f_acc", "steer"), physics=True),
+    Node("hydraulics", PRESSURE_CHANNELS, (), ("f_brake",), action=True, physics="hydraulics"),
+    Node("chassis", PHYSICS_PREDICTS, (), (*PRESSURE_CHANNELS, "f_acc", "steer"), physics="chassis"),
     Node("body", BODY[1:-1], (*BODY, "v", *WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS, "steer"),
          (*WHEEL_SPEED_CHANNELS, "v", "ax", "yaw_rate", *PRESSURE_CHANNELS, "steer")),
 )

@@ -46,6 +46,7 @@ class ModelConfig:
     latent: int = 0  #: per-episode latent size (0: none, the paper's model)
     worlds: tuple[str, ...] = ()  #: a physics graph's fitted worlds: the training episodes' ids, one world each
     substeps: int = 5  #: a physics graph's sub-steps per 20 ms control step
+    surfaces: tuple[str, ...] = ()  #: a physics graph's recorded surface label per world (the manifest's ``surface``)
 
     @property
     def physics(self) -> bool:
@@ -60,9 +61,9 @@ class ModelConfig:
     @classmethod
     def from_json(cls, d: dict) -> ModelConfig:
         graph = tuple(Node(n["name"], tuple(n["predicts"]), tuple(n["history"]), tuple(n["next_inputs"]),
-                           n["action"], n.get("physics", False)) for n in d["graph"])
+                           n["action"], n.get("physics", "")) for n in d["graph"])
         return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0),
-                   tuple(d.get("worlds", ())), d.get("substeps", 5))
+                   tuple(d.get("worlds", ())), d.get("substeps", 5), tuple(d.get("surfaces", ())))
 
 
 class ModuleNet(nn.Module):
@@ -198,12 +199,9 @@ class DynamicsModel(nn.Module):
                 cond = torch.cat([cond, state["z"]], dim=-1)
             if node.physics:
                 idx, cols = self.pred_idx[name], self.cols[name]
-                hyd = node.action
-                step = (self.physics.pressures(obs, nxt, u) if hyd else self.physics(obs, nxt, state["world"])
-                        ) - obs[:, cols]
-                mu = (step - self.delta_mean[idx]) / self.delta_std[idx]
-                ls = (self.physics.p_log_std if hyd else self.physics.log_std).clamp(LOG_STD_MIN, LOG_STD_MAX)
-                ls = ls.expand_as(mu)
+                pred, ls = self.physics.equation(node.physics, obs, nxt, u, state.get("world"))
+                mu = (pred - obs[:, cols] - self.delta_mean[idx]) / self.delta_std[idx]
+                ls = ls.clamp(LOG_STD_MIN, LOG_STD_MAX).expand_as(mu)
             else:
                 mu, ls = self.nets[name].head(state[name], cond)
             means.append(mu)

@@ -30,6 +30,8 @@ blend of them; the policy does not see it.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -44,6 +46,7 @@ from pipeline.contract import (
 )
 from pipeline.dynamics.graph import PHYSICS_PREDICTS as PREDICTS
 
+EQUATIONS = ("hydraulics", "chassis")  #: the graph nodes these equations can compute (``graph.Node.physics``)
 V_MIN = 1.0  #: m/s: below this the slip is taken relative to 1 m/s (the slip of a standing car is undefined)
 I_V, I_AX, I_FACC, I_FB, I_YAW, I_STEER = (OBS_CHANNELS.index(c) for c in ("v", "ax", "f_acc", "f_brake",
                                                                           "yaw_rate", "steer"))
@@ -61,6 +64,8 @@ SHAPE_INIT = (25.0, 0.4)  #: the tyre curve's a, b before fitting (one shape for
 #: starting values of the hydraulics (every one fitted): master gain (MPa/N), pedal preload (N), booster limit (MPa),
 #: orifice gains (MPa/s per sqrt(MPa)) of no control, increase and decrease
 HYD_INIT = {"gain": 0.03, "preload": 10.0, "p_max": 20.0, "k": (40.0, 5.0, 20.0)}
+PSI_LOGIT0 = math.log(INIT["psi_f0"] / (1.0 - INIT["psi_f0"]))  #: the front share's starting logit
+FRONT_SHARE = (0.2, 0.8)  #: bounds of the front axle's share of the weight
 P_REG = 0.05  #: orifice regularisation (MPa): the flow law is smooth at zero pressure difference
 LOG_RANGE = 4.0  #: every fitted gain stays within a factor exp(4) ~ 55 of its starting value
 
@@ -137,7 +142,8 @@ class BrakingPhysics(nn.Module):
         k, bgain, d = ((start * _gain(q))[axle] for start, q in ((self.k0, self.log_k), (self.b0, self.log_b),
                                                                     (self.d0, self.log_d)))
         c0, c2 = self.c00 * _gain(self.log_c)
-        psi_f0, transfer = torch.sigmoid(self.psi_raw[0] + 0.2), 0.1 * _gain(self.psi_raw[1])
+        psi_f0 = torch.sigmoid(self.psi_raw[0] + PSI_LOGIT0)
+        transfer = INIT["transfer"] * _gain(self.psi_raw[1])
         k_y, k_d, k_s = self.yaw0 * _gain(self.log_yaw)
         v, w = obs[:, I_V] / KMH_PER_MS, obs[:, I_W] / KMH_PER_MS
         ax, r = obs[:, I_AX], obs[:, I_YAW]
@@ -148,7 +154,7 @@ class BrakingPhysics(nn.Module):
         dv = torch.zeros_like(v)
         for j in range(self.substeps):
             p = p0 + (p1 - p0) * (j + 1) / self.substeps
-            front = (psi_f0 + transfer * (-ax / G)).clamp(0.2, 0.8)
+            front = (psi_f0 + transfer * (-ax / G)).clamp(*FRONT_SHARE)
             psi = torch.stack([front, front, 1 - front, 1 - front], 1) / 2
             ref = v.clamp_min(V_MIN)[:, None]
             s = (v[:, None] - w) / ref
@@ -164,6 +170,18 @@ class BrakingPhysics(nn.Module):
             v = (v + dt * dv).clamp_min(0.0)
             ax = dv
         return torch.cat([w * KMH_PER_MS, (v * KMH_PER_MS)[:, None], (dv + self.ax_offset)[:, None], r[:, None]], 1)
+
+    def equation(self, name: str, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor,
+                 world: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The prediction at t+1 (contract units) of the graph node computed by equations ``name`` (one of
+        ``EQUATIONS``) and the log-std of its normalised one-step deltas."""
+        if name == "hydraulics":
+            return self.pressures(obs, nxt, u), self.p_log_std
+        if name == "chassis":
+            if world is None:
+                raise ValueError("the chassis equations need each episode's world")
+            return self(obs, nxt, world), self.log_std
+        raise ValueError(f"unknown physics equations {name!r}; known: {', '.join(EQUATIONS)}")
 
     def pressures(self, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """Wheel pressures at t+1 ``(B, 4)`` (MPa) from those at t in ``obs (B, 18)``, the valve codes ``u (B, 4)``

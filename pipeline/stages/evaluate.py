@@ -6,8 +6,9 @@ the model-vs-car gap, the robustness sweep, time-series plots, and the promotion
 Outputs ``data/eval/``:
 
 - ``in_distribution.md/.csv/.png``, ``out_of_distribution.md/.csv/.png``: the paper's tables and bar charts;
-- ``reality_gap.md/.csv`` (policy, OOD suite, rig vs track), ``model_gap.md/.csv`` (the policy's episodes in the
-  learned model vs on the car from the same start), ``robustness.md/.csv`` (policy vs ``abs`` per variant);
+- ``reality_gap.md/.csv`` (policy, OOD suite, rig vs track), ``model_gap.md/.csv`` (the policy's episodes, and in
+  distribution ``abs``'s and ``rule``'s, in the learned model vs on the car from the same start),
+  ``robustness.md/.csv`` (policy vs ``abs`` per variant);
 - ``episodes/<suite>.parquet``: every evaluation episode on the 50 Hz grid; ``timeseries/<suite>/*.png``: the
   first repetition of the policy and ``abs`` per scenario (speeds, slips, pressures, valve codes);
 - ``campaign/``: the policy's in-distribution runs as raw CAN logs + run sheets (``reinvbc iterate`` adds them to
@@ -33,6 +34,7 @@ from pipeline.canbus.build import decode_context
 from pipeline.config import evaluate_config, load_params
 from pipeline.contract import DT_CONTROL, OBS_CHANNELS
 from pipeline.dynamics import checkpoint as dyn_checkpoint
+from pipeline.dynamics.closed_loop import controller_act
 from pipeline.evaluate.bar import Bar
 from pipeline.evaluate.bar import markdown as bar_markdown
 from pipeline.evaluate.gap import GAP_FIELDS, gap_markdown, platform_gap
@@ -56,6 +58,8 @@ METRICS = {"distance_m": "distance_m", "deviation_deg": "deviation_deg", "lock_t
            "stopping_efficiency": "efficiency"}  #: metric key -> summary (Cell) field
 SCORE_TAG = "ood_mean_efficiency"
 MODEL_GAP_STARTS = (0, 15)  #: model-vs-car starts: at brake onset, and 0.3 s later (steps of 20 ms)
+MODEL_GAP_DRAWS = 4  #: a physics graph's roll-outs per car run (one recorded world each)
+MODEL_GAP_REFERENCES = ("abs", "rule")  #: controllers also compared model vs car, in distribution, from the onset
 
 
 def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/policy",
@@ -177,18 +181,23 @@ def _timeseries(r: SuiteRun, sc: str, controller: str, path: Path) -> None:
 
 
 def _model_gap(dynamics: str | Path, policy: Policy, suites: dict[str, SuiteRun]) -> dict[str, dict[str, float]]:
-    """Per scenario of both suites, the means of :func:`pipeline.evaluate.model_gap.model_vs_sim`."""
+    """Per scenario of both suites, the means of :func:`pipeline.evaluate.model_gap.model_vs_sim` for the policy
+    from both starts, and in distribution for ``MODEL_GAP_REFERENCES`` from the onset (the issue's closed-loop
+    target: the model right for the controllers a policy is compared with)."""
     model = dyn_checkpoint.load(dynamics, "cpu")
     if model.cfg.h != policy.h:
         raise ValueError(f"the policy stacks h={policy.h} observations, the dynamics model h={model.cfg.h}")
     out = {}
     for r in suites.values():
-        for later in MODEL_GAP_STARTS:
-            rows = model_vs_sim(model, r.traces["policy"], rollout_act(policy), model.cfg.h,
-                                after_onset_steps=later)
+        cases = [("policy", lambda n: rollout_act(policy), later) for later in MODEL_GAP_STARTS]
+        if r.suite.name == IN_DIST.name:
+            cases += [(c, lambda n, c=c: controller_act(make_controller(c), n), 0) for c in MODEL_GAP_REFERENCES]
+        for name, make_act, later in cases:
+            rows = model_vs_sim(model, r.traces[name], make_act, model.cfg.h, after_onset_steps=later,
+                                draws=MODEL_GAP_DRAWS if model.cfg.physics else 1)
             for sc in r.suite.scenarios:
                 reps = [rows[r.episode(sc, k)] for k in range(r.repetitions)]
-                out[f"{r.suite.name}/{sc}/onset_{round(later * DT_CONTROL * 1000)}ms"] = {
+                out[f"{r.suite.name}/{sc}/{name}/onset_{round(later * DT_CONTROL * 1000)}ms"] = {
                     k: statistics.fmean(x[k] for x in reps) for k in reps[0] if k != "onset_step"}
     return out
 

@@ -43,10 +43,12 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     train_eps, val_eps = load_split(decoded, "train"), load_split(decoded, "val")
     norm = Normaliser.fit(train_eps)
     physics = cfg.graph == "physics"
-    mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, GRAPHS[cfg.graph], cfg.latent,
-                       tuple(train_eps.ids) if physics else (), cfg.substeps)
-    gru = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)  # the one-step baseline's
     manifest = read_manifest(decoded)
+    surfaces = manifest.set_index("episode_id")["surface"].reindex(list(train_eps.ids)).fillna("").astype(str)
+    mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, GRAPHS[cfg.graph], cfg.latent,
+                       tuple(train_eps.ids) if physics else (), cfg.substeps,
+                       tuple(surfaces) if physics else ())
+    gru = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)  # the one-step baseline's
     digest = dataset_digest(manifest)
 
     def replay(model) -> torch.Tensor:

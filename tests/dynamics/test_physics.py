@@ -97,6 +97,9 @@ def test_the_hydraulics_follow_the_valve_codes_and_the_master_cylinder(no_grad):
     for _ in range(50):  # 1 s of decrease from 5 MPa
         many[:, I_P] = ph.pressures(many, many, torch.full((1, 4), int(Valve.DECREASE)))
     assert (many[0, I_P] < 0.1).all()
+    assert torch.equal(ph.equation("hydraulics", obs, nxt, codes, None)[0], ph.pressures(obs, nxt, codes))
+    with pytest.raises(ValueError, match="unknown physics equations 'tyres'; known: hydraulics, chassis"):
+        ph.equation("tyres", obs, nxt, codes, None)
 
 
 def test_each_model_episode_draws_one_recorded_world_from_the_pool(no_grad):
@@ -151,8 +154,10 @@ def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(
     from pipeline.dynamics.train import fit_worlds
 
     tr, val = episodes
+    man = read_manifest(dataset).set_index("episode_id")
+    surfaces = [man.loc[i, "surface"] for i in tr.ids]
     model = DynamicsModel(ModelConfig(h=20, hidden=16, fc=(16,), dropout=0.0, graph=PHYSICS_GRAPH,
-                                      worlds=tuple(tr.ids)), norm)
+                                      worlds=tuple(tr.ids), surfaces=tuple(surfaces)), norm)
     opt = torch.optim.Adam([{"params": [q for n, q in model.named_parameters() if not n.startswith("physics.")]},
                             {"params": model.physics.parameters(), "lr": 3e-2}], lr=1e-3)
     gen = torch.Generator().manual_seed(0)
@@ -163,12 +168,10 @@ def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(
             opt.zero_grad()
             loss.backward()
             opt.step()
-    man = read_manifest(dataset).set_index("episode_id")
-    surfaces = [man.loc[i, "surface"] for i in tr.ids]
     mu = model.physics.worlds().mean(1)
     low = surfaces.index("low")
     assert all(float(mu[i]) > float(mu[low]) for i, s in enumerate(surfaces) if s == "high")
-    with surface_worlds(model, man.reset_index(), "high"):
+    with surface_worlds(model, "high"):
         drawn = model.physics.draw(32, torch.Generator().manual_seed(1), torch.device("cpu"))
     highs = model.physics.worlds(torch.tensor([i for i, s in enumerate(surfaces) if s == "high"]))
     assert all(any(torch.allclose(d, h_) for h_ in highs) for d in drawn)
@@ -198,6 +201,9 @@ def test_the_stage_trains_validates_and_saves_a_physics_graph(dataset, episodes,
     assert {k.split(".")[1] for k in results["causal_gru"] if k.startswith("closed_loop.")} == {"split"}
     back = checkpoint.load(out)
     assert back.cfg.physics and back.cfg.worlds == tuple(episodes[0].ids)
+    from pipeline.dataset import read_manifest
+    man = read_manifest(dataset).set_index("episode_id")
+    assert back.cfg.surfaces == tuple(man.loc[i, "surface"] for i in back.cfg.worlds)  # per-surface draws
     assert "causal_gru.closed_loop.split.stop_s_model" in json.loads(metrics_path.read_text())
     with pytest.raises(ValueError, match="graph 'newton' unknown; known: gru, physics"):
         params["dynamics"]["graph"] = "newton"

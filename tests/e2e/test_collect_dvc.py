@@ -234,9 +234,11 @@ def test_dvc_repro_evaluate_tiny_writes_tables_and_gates_the_policy(project):
                              output_format="list")[0]
     assert run.data.tags["policy_version"] == str(newest) and run.data.tags["dataset_digest"]
     assert run.data.metrics["promotion.promoted"] == 0.0
-    # the studies: reality gap (7 OOD scenarios), model-vs-car gap (10 scenarios x 2 starts), robustness sweep
+    # the studies: reality gap (7 OOD scenarios), model-vs-car gap (10 scenarios x 2 starts for the policy, abs and
+    # rule in distribution from the onset), robustness sweep
     assert len((out / "reality_gap.md").read_text().split("\n\n")[0].splitlines()) == 2 + 7
-    assert len((out / "model_gap.csv").read_text().splitlines()) == 1 + 2 * 10
+    assert len((out / "model_gap.csv").read_text().splitlines()) == 1 + 2 * 10 + 2 * 3
+    assert 0.0 <= metrics["model_gap.in_distribution/high_adhesion_straight/rule/onset_0ms.lock_model"] <= 1.0
     assert len((out / "robustness.csv").read_text().splitlines()) == 1 + 7 * 3
     assert metrics["robustness.delay_40ms/split_friction_straight.distance_ratio"] > 0
     assert "reality_gap.high_adhesion_straight.distance_gap_m" in metrics

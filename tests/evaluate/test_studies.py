@@ -159,12 +159,16 @@ def test_model_vs_sim_is_exact_for_a_model_that_replays_the_car():
     assert torch.all(data.obs[torch.arange(3), t0 - 1, OBS_CHANNELS.index("f_brake")] <= 30)
     act = lambda w: torch.full((len(w), 4), 3)  # noqa: E731
     for later in (0, 15):
-        rows = model_vs_sim(Replay(data.obs, 20), tr, act, 20, after_onset_steps=later)
+        rows = model_vs_sim(Replay(data.obs, 20), tr, lambda n: act, 20, after_onset_steps=later)
         for r in rows:
             assert r["distance_model_m"] == pytest.approx(r["distance_sim_m"], abs=1e-6)
             assert r["v_rmse_kmh"] == pytest.approx(0.0, abs=1e-6) and r["w_rmse_kmh"] == pytest.approx(0, abs=1e-6)
     # the car's distance from onset matches the braking metrics' distance (same stop, grid vs 100 Hz truth)
-    rows = model_vs_sim(Replay(data.obs, 20), tr, act, 20)
+    rows = model_vs_sim(Replay(data.obs, 20), tr, lambda n: act, 20)
+    assert all(r["lock_sim"] == r["lock_model"] == 0.0 for r in rows)  # abs locks no wheel, nor does its replay
+    assert all(r["decel_model_mps2"] == pytest.approx(r["decel_sim_mps2"]) and r["decel_sim_mps2"] > 3 for r in rows)
+    thrice = model_vs_sim(Replay(data.obs, 20), tr, lambda n: act, 20, draws=3)  # means over equal draws
+    assert all(a == pytest.approx(b) for a, b in zip(thrice, rows, strict=True))
     for i, r in enumerate(rows):
         assert r["distance_sim_m"] == pytest.approx(run.results[IN_DIST.scenarios[i]]["policy"][0]["distance_m"],
                                                     rel=0.08)
