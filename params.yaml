@@ -94,7 +94,7 @@ policy:
   wheelbase_m: 2.68
   check_speed_kmh: 40.0        # simulator check: the 3 in-distribution scenarios at this speed
   check_seeds: [1, 2, 3, 4, 5]  # noise seeds of the check: the worst of 5 runs, as the ABS bar counts
-  output: sim                  # the policy written to data/policy: best simulator check (sim) or model return
+  output: bar                  # the policy written to data/policy: best by the ABS bar on the check (bar), best check score (sim) or model return
   model_sample: false
   device: auto
   threads: 2

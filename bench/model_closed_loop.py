@@ -19,7 +19,7 @@ import torch
 
 from pipeline.contract import Valve
 from pipeline.dynamics import checkpoint
-from pipeline.dynamics.closed_loop import controller_act
+from pipeline.dynamics.env import controller_act
 from pipeline.evaluate.model_gap import model_vs_sim
 from pipeline.policy import checkpoint as policy_checkpoint
 from pipeline.policy.act import PolicyController, rollout_act
@@ -43,7 +43,7 @@ def controllers(policies: list[str]) -> dict[str, tuple]:
     """name -> (a factory of the car controller, a factory of the model side's act function for n episodes)."""
     def car(name):
         return AllDecrease if name == "all_decrease" else lambda: make_controller(name)
-    out = {n: (car(n), lambda k, n=n: controller_act(car(n)(), k)) for n in ("rule", "abs", "all_decrease")}
+    out = {n: (car(n), lambda k, n=n: controller_act(car(n)())) for n in ("rule", "abs", "all_decrease")}
     for folder in policies:
         pol = policy_checkpoint.load(folder)
         out[folder] = (lambda pol=pol: PolicyController(pol), lambda k, pol=pol: rollout_act(pol))

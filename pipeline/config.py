@@ -183,7 +183,9 @@ class PolicyConfig:
     seeds: tuple[int, ...] = (0,)  #: one policy per seed; learning curves show mean +- SE across them
     check_speed_kmh: float = 40.0  #: simulator check: the in-distribution scenarios at this speed
     check_seeds: tuple[int, ...] = (1, 2)  #: noise seeds of the simulator check (repetitions per scenario)
-    output: str = "sim"  #: which best policy the stage writes: ``sim`` (best simulator check) or ``model``
+    #: which best policy the stage writes: ``sim`` (best simulator check score), ``bar`` (best by the ABS bar on the
+    #: check) or ``model`` (best model return)
+    output: str = "sim"
     steering_ratio: float = 15.5  #: N_s of the car, for the reward's expected yaw rate
     wheelbase_m: float = 2.68
     model_sample: bool = False  #: sample the dynamics model's Gaussian in roll-outs (else its mean)
@@ -206,8 +208,9 @@ def policy_config(params: dict) -> PolicyConfig:
     cfg = _build(PolicyConfig, {**sec, **parts}, "params policy")
     from pipeline.policy.nets import NETS
 
-    if not cfg.seeds or cfg.output not in ("sim", "model") or cfg.sac.net not in NETS:
-        raise ValueError(f"params policy: need at least one seed, output 'sim' or 'model', and net one of {NETS}")
+    if not cfg.seeds or cfg.output not in ("sim", "bar", "model") or cfg.sac.net not in NETS:
+        raise ValueError(f"params policy: need at least one seed, output 'sim', 'bar' or 'model', and net one of "
+                         f"{NETS}")
     t = cfg.train
     from pipeline.policy.augment import MODES
     from pipeline.policy.decisions import KINDS

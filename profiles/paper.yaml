@@ -21,6 +21,7 @@ policy:
   recorded_share: 0.0   # the paper's Algorithm 1 trains on model roll-outs only
   decisions: valve      # the paper's action: the four valve codes per wheel
   aug_mode: shift       # v_aug added to v and w
+  output: sim           # the best check score (mean distance over the friction limit), not the ABS bar
   input_scales: data    # the training data's mean/std
   heading_weight: 0.0   # the contract's reward only
   slip_band: [0.1, 0.2] # the contract's slip band

@@ -10,7 +10,7 @@ policy against the simulated car; this check measures it at training time, on th
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numpy as np
@@ -19,7 +19,7 @@ import torch
 
 from pipeline.contract import DT_CONTROL, OBS_CHANNELS
 from pipeline.dynamics.data import EpisodeSet
-from pipeline.dynamics.env import I_V, ModelEnv, onset_index
+from pipeline.dynamics.env import I_V, ModelEnv, controller_act, onset_index
 from pipeline.dynamics.validate import V_EPS, Rollable, steps_to_stop
 from pipeline.sim.controllers import Controller, RuleController
 
@@ -41,14 +41,6 @@ def surface_worlds(model: Rollable, surface: str | None) -> Iterator[None]:
         yield
     finally:
         model.physics.use_worlds(None)
-
-
-def controller_act(controller: Controller, n: int, device: str = "cpu"
-                   ) -> Callable[[torch.Tensor], torch.Tensor]:
-    """A car controller as the act function of ``n`` model episodes (reset for them): the valve codes ``(n, 4)``
-    from the newest observation of each window ``(n, h, 18)``."""
-    controller.reset(np.arange(n, dtype=np.uint64))
-    return lambda w: torch.as_tensor(controller.act(w[:, -1].cpu().numpy()), device=device)
 
 
 def recorded(eps: EpisodeSet, start: torch.Tensor) -> dict[str, np.ndarray]:
@@ -74,7 +66,7 @@ def closed_loop(model: Rollable, eps: EpisodeSet, h: int, controller: Controller
                      eps.length.repeat(draws))
     env = ModelEnv(model, rep, h, n, h_max, v_eps=V_EPS, device=device)
     window = env.reset_at(torch.arange(n, device=device), onset_index(rep.obs, h).to(device))
-    obs, running = env.run(window, controller_act(controller, n, device), h_max)
+    obs, running = env.run(window, controller_act(controller), h_max)
     steps = running.sum(1)
     ax = torch.where(running, obs[..., I_AX], 0.0).sum(1) / steps
     return {"ax": ax.cpu().numpy(), "stop_s": (steps * DT_CONTROL).cpu().numpy()}

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
 import torch
 
 from pipeline.contract import OBS_CHANNELS
 from pipeline.dynamics.data import EpisodeSet
 from pipeline.dynamics.validate import Rollable
+from pipeline.sim.controllers import Controller
 
 I_V = OBS_CHANNELS.index("v")
 I_FB = OBS_CHANNELS.index("f_brake")
@@ -106,3 +108,16 @@ class ModelEnv:
             if not alive.any():
                 break
         return torch.stack(obs, 1), torch.stack(running, 1)
+
+
+def controller_act(controller: Controller) -> Callable[[torch.Tensor], torch.Tensor]:
+    """A simulator controller acting on the newest observation of the model's windows (reset on first use, one
+    seed per row)."""
+
+    def act(window: torch.Tensor) -> torch.Tensor:
+        obs = window[:, -1].cpu().numpy()
+        if len(getattr(controller, "seeds", ())) != len(obs):
+            controller.reset(np.arange(len(obs), dtype=np.uint64))
+        return torch.as_tensor(controller.act(obs), device=window.device)
+
+    return act

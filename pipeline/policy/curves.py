@@ -9,7 +9,7 @@ import numpy as np
 CURVE_KEYS: tuple[str, ...] = (
     "critic_loss", "actor_loss", "alpha", "entropy", "q", "return", "reward_speed", "reward_yaw", "reward_slip",
     "length", "model.total", "sim.distance_high", "sim.distance_low", "sim.distance_split", "sim.deviation_max",
-    "sim.lockup_share", "sim.score",
+    "sim.lockup_share", "sim.score", "sim.bar",
 )
 PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("critic loss", ("critic_loss",)), ("actor loss", ("actor_loss",)), ("temperature alpha", ("alpha",)),

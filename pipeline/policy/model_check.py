@@ -7,12 +7,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import numpy as np
 import torch
 
 from pipeline.dynamics.env import ModelEnv
 from pipeline.policy.reward import reward_terms
-from pipeline.sim.controllers import Controller
 
 TERMS = ("speed", "yaw", "slip", "total")
 
@@ -27,16 +25,3 @@ def model_returns(env: ModelEnv, act: Callable[[torch.Tensor], torch.Tensor], st
     out = {f"model.{k}": float(torch.where(running, r[k].view(running.shape), 0.0).sum(1).mean()) for k in TERMS}
     out["model.length"] = float(running.sum(1).float().mean())
     return out
-
-
-def controller_act(controller: Controller) -> Callable[[torch.Tensor], torch.Tensor]:
-    """A simulator controller acting on the newest observation of the model's windows (reset on first use, one
-    seed per row)."""
-
-    def act(window: torch.Tensor) -> torch.Tensor:
-        obs = window[:, -1].cpu().numpy()
-        if len(getattr(controller, "seeds", ())) != len(obs):
-            controller.reset(np.arange(len(obs), dtype=np.uint64))
-        return torch.as_tensor(controller.act(obs), device=window.device)
-
-    return act

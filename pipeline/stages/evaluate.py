@@ -34,7 +34,7 @@ from pipeline.canbus.build import decode_context
 from pipeline.config import evaluate_config, load_params
 from pipeline.contract import DT_CONTROL, OBS_CHANNELS
 from pipeline.dynamics import checkpoint as dyn_checkpoint
-from pipeline.dynamics.closed_loop import controller_act
+from pipeline.dynamics.env import controller_act
 from pipeline.evaluate.bar import Bar
 from pipeline.evaluate.bar import markdown as bar_markdown
 from pipeline.evaluate.gap import GAP_FIELDS, gap_markdown, platform_gap
@@ -191,7 +191,7 @@ def _model_gap(dynamics: str | Path, policy: Policy, suites: dict[str, SuiteRun]
     for r in suites.values():
         cases = [("policy", lambda n: rollout_act(policy), later) for later in MODEL_GAP_STARTS]
         if r.suite.name == IN_DIST.name:
-            cases += [(c, lambda n, c=c: controller_act(make_controller(c), n), 0) for c in MODEL_GAP_REFERENCES]
+            cases += [(c, lambda n, c=c: controller_act(make_controller(c)), 0) for c in MODEL_GAP_REFERENCES]
         for name, make_act, later in cases:
             rows = model_vs_sim(model, r.traces[name], make_act, model.cfg.h, after_onset_steps=later,
                                 draws=MODEL_GAP_DRAWS if model.cfg.physics else 1)

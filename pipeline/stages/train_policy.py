@@ -2,10 +2,11 @@
 simulated test car while it learns.
 
 Outputs ``data/policy/`` — the policy the stage selects (``policy.pt`` + ``config.json``; ``policy.output``
-says which: best simulator check or best model return), the other best in ``by_model_return/`` or
-``by_sim_check/``, ``learning_curves.csv`` (every window of every seed), ``learning_curves.png`` (mean +- SE
-across seeds), ``checks.json``/``checks.md`` (the selected policy and the baselines scored in the simulator and in
-the model, from the same starts) — and ``metrics/policy.json``. One MLflow run with a nested
+says which: best by the ABS bar on the simulator check, best check score or best model return), the best by
+model return (or, for ``output: model``, by check score) in ``by_model_return/`` (``by_sim_check/``),
+``learning_curves.csv`` (every window of every seed), ``learning_curves.png`` (mean +- SE across seeds),
+``checks.json``/``checks.md`` (the selected policy and the baselines scored in the simulator and in the model,
+from the same starts) — and ``metrics/policy.json``. One MLflow run with a nested
 run per seed (per-window losses, temperature, entropy, reward terms, simulator checks), the selected policy as an
 MLflow pyfunc model registered as a new version of ``reinvbc-policy``.
 """
@@ -28,13 +29,13 @@ from pipeline.config import load_params, policy_config
 from pipeline.dataset import dataset_digest, read_manifest
 from pipeline.dynamics import checkpoint as dyn_checkpoint
 from pipeline.dynamics.data import load_split
-from pipeline.dynamics.env import ModelEnv
+from pipeline.dynamics.env import ModelEnv, controller_act
 from pipeline.fileio import atomic_dir, write_json
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy, rollout_act
-from pipeline.policy.check import SimCheck, target
+from pipeline.policy.check import SimCheck, bar_score, target
 from pipeline.policy.curves import CURVE_KEYS, plot_curves
-from pipeline.policy.model_check import controller_act, model_returns
+from pipeline.policy.model_check import model_returns
 from pipeline.policy.train import train_policy
 from pipeline.sim.controllers import make_controller
 
@@ -45,6 +46,9 @@ MODEL_CHECK_EPISODES = 256  #: model episodes per controller in the model-vs-sim
 #: fixed model start windows on which every window's deterministic policy is scored (``model.*`` in the curves):
 #: the "best by model return" criterion
 MODEL_WINDOW_EPISODES = 128
+#: ``policy.output`` -> the folder of the other kept policy: best simulator check score, best by the ABS bar on
+#: the check (``check.bar_score``), best model return from the fixed starts
+BY = {"sim": "sim_check", "bar": "abs_bar", "model": "model_return"}
 
 
 def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/decoded",
@@ -69,8 +73,9 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     def evaluate(policy: Policy) -> dict[str, float]:
         """A window's checks of the current policy, deterministic: the simulated car, and the model from fixed
         starts (the training episodes' ``return`` mixes the exploring policies of several windows)."""
-        return check.policy(policy) | model_returns(window_env, rollout_act(policy), cfg.steering_ratio,
-                                                    cfg.wheelbase_m)
+        rec = check.policy(policy) | model_returns(window_env, rollout_act(policy), cfg.steering_ratio,
+                                                   cfg.wheelbase_m)
+        return rec | {"sim.bar": bar_score(rec, baselines["abs"])}
 
     with tracking.stage_run("train_policy", {"policy": params.get("policy", {})},
                             tags={**provenance, "device": device}) as parent, atomic_dir(out) as tmp:
@@ -94,17 +99,19 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
                 best[seed] = tracker
         chosen_seed = min(best, key=lambda s: best[s].score(cfg.output))
         chosen = best[chosen_seed]
-        other = "model" if cfg.output == "sim" else "sim"
+        other = "sim" if cfg.output == "model" else "model"
         extra = {**provenance, "seeds": list(cfg.seeds), "seed": chosen_seed, "selected_by": cfg.output,
                  "steering_ratio": cfg.steering_ratio, "wheelbase_m": cfg.wheelbase_m}
         checkpoint.save(chosen.policy(cfg.output), tmp, cfg.sac.hidden,
                         {**extra, **chosen.summary(cfg.output)})
-        checkpoint.save(chosen.policy(other), tmp / f"by_{'model_return' if other == 'model' else 'sim_check'}",
+        checkpoint.save(chosen.policy(other), tmp / f"by_{BY[other]}",
                         cfg.sac.hidden, {**extra, "selected_by": other, **chosen.summary(other)})
         _write_rows(tmp / "learning_curves.csv", rows)
         plot_curves(rows, tmp / "learning_curves.png", baselines)
         final = checkpoint.load(tmp)
         scores = {**baselines, "policy": check.policy(final)}
+        for name in scores:
+            scores[name] = scores[name] | {"sim.bar": bar_score(scores[name], baselines["abs"])}
         scores["policy"] |= target(scores)
         env = ModelEnv(model, train_eps, model.cfg.h, MODEL_CHECK_EPISODES, cfg.train.h_max, seed=0, device=device,
                        braking_starts=True)
@@ -128,19 +135,19 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
 
 
 class BestTracker:
-    """Keeps the best actor by simulator score (lower) and by model return from the fixed starts (higher) while
-    a seed trains."""
+    """Keeps the best actor by simulator score and by the ABS bar on the check (lower), and by model return from
+    the fixed starts (higher), while a seed trains."""
 
     def __init__(self) -> None:
-        self.best: dict[str, tuple[float, dict, Policy | None]] = {"sim": (math.inf, {}, None),
-                                                                   "model": (math.inf, {}, None)}
+        self.best: dict[str, tuple[float, dict, Policy | None]] = {k: (math.inf, {}, None) for k in BY}
 
     def update(self, iteration: int, rec: dict[str, float], policy: Policy) -> None:
         """Take a window's record; keep a frozen copy of ``policy`` when it is the best by either criterion."""
-        keys = {"sim": rec["sim.score"], "model": -rec["model.total"]}
+        keys = {"sim": rec["sim.score"], "bar": rec["sim.bar"], "model": -rec["model.total"]}
         for which, score in keys.items():
             if score < self.best[which][0]:
-                summary = {"iteration": iteration, "model_return": rec["model.total"], "sim_score": rec["sim.score"]}
+                summary = {"iteration": iteration, "model_return": rec["model.total"], "sim_score": rec["sim.score"],
+                           "sim_bar": rec["sim.bar"]}
                 self.best[which] = (score, summary, policy.frozen())
 
     def score(self, which: str) -> float:
@@ -167,7 +174,8 @@ def checks_table(scores: dict[str, dict[str, float]]) -> str:
     """Markdown: each controller's simulator check (40 km/h, in-distribution) next to its return in the model."""
     cols = [("sim.distance_high", "distance high (m)"), ("sim.distance_low", "distance low (m)"),
             ("sim.distance_split", "distance split (m)"), ("sim.deviation_max", "max deviation (deg)"),
-            ("sim.lockup_share", "lock-up share"), ("sim.score", "sim score"), ("sim.return", "sim return"),
+            ("sim.lockup_share", "lock-up share"), ("sim.score", "sim score"), ("sim.bar", "ABS bar (< 1.05)"),
+            ("sim.return", "sim return"),
             ("model.total", "model return"),
             ("model.slip", "model slip term"), ("model.length", "model episode steps")]
     out = ["| controller | " + " | ".join(c[1] for c in cols) + " |", "|---|" + "---|" * len(cols)]

@@ -156,7 +156,7 @@ def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
 
     policy = checkpoint.load(out)  # weights_only load
     cfg = checkpoint.read_config(out)
-    assert cfg["selected_by"] == "sim" and cfg["h"] == 20 and cfg["hidden"] == [32, 32]
+    assert cfg["selected_by"] == "bar" and cfg["h"] == 20 and cfg["hidden"] == [32, 32]
     assert checkpoint.load(out / "by_model_return").h == 20
     rows = (out / "learning_curves.csv").read_text().splitlines()
     assert rows[0].startswith("seed,iteration,critic_loss") and len(rows) == 1 + 2  # 60 iterations / 30
@@ -168,6 +168,8 @@ def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
     best = max(curves, key=lambda r: float(r["model.total"]))
     assert by_model["iteration"] == int(best["iteration"])
     assert by_model["model_return"] == pytest.approx(float(best["model.total"]))
+    # the written policy is the best window by the ABS bar on the check (policy.output: bar)
+    assert cfg["sim_bar"] == pytest.approx(min(float(r["sim.bar"]) for r in curves))
     checks = json.loads((out / "checks.json").read_text())
     assert set(checks) == {"rule", "no_control", "abs", "policy"}
     assert checks["abs"]["sim.lockup_share"] == 0 and checks["no_control"]["sim.lockup_share"] == 1

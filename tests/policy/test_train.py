@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.dynamics.env import ModelEnv
+from pipeline.dynamics.env import ModelEnv, controller_act
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.train import TrainParams, train
 from pipeline.policy.act import Policy
 from pipeline.policy.buffer import ReplayBuffer
 from pipeline.policy.check import SimCheck, bar_score, target
 from pipeline.policy.features import state_dim
-from pipeline.policy.model_check import controller_act, model_returns
+from pipeline.policy.model_check import model_returns
 from pipeline.policy.nets import Actor
 from pipeline.policy.reward import reward_terms
 from pipeline.policy.sac import SACParams
@@ -107,13 +107,14 @@ def test_best_tracker_keeps_frozen_copies_by_each_criterion():
     pol = Policy(actor, torch.zeros(18), torch.ones(18), 2)
     tracker = BestTracker()
     x = torch.randn(5, 2, 18)
-    tracker.update(10, {"model.total": -50.0, "sim.score": 3.0}, pol)
+    tracker.update(10, {"model.total": -50.0, "sim.score": 3.0, "sim.bar": 1.2}, pol)
     first = pol.act(x)
     with torch.no_grad():
         for p in actor.parameters():
             p.add_(torch.randn_like(p))
-    tracker.update(20, {"model.total": -40.0, "sim.score": 5.0}, pol)  # better model return, worse car
+    tracker.update(20, {"model.total": -40.0, "sim.score": 5.0, "sim.bar": 1.01}, pol)  # better return and bar
     assert tracker.summary("sim")["iteration"] == 10 and tracker.summary("model")["iteration"] == 20
+    assert tracker.summary("bar")["iteration"] == 20 and tracker.score("bar") == 1.01  # the bar ranks by abs
     assert np.array_equal(tracker.policy("sim").act(x), first)  # a copy, not the training actor
     assert tracker.score("sim") == 3.0 and tracker.score("model") == 40.0
     assert math.isinf(BestTracker().score("sim"))
@@ -185,7 +186,7 @@ def test_model_returns_follow_the_reward_and_the_controller(model, episodes):
     dump = model_returns(env, lambda w: torch.full((w.shape[0], 4), 2), 15.5, 2.68, seed=4)
     assert dump != a and 1 <= dump["model.length"] <= 60
     table = checks_table({"rule": {**a, "sim.score": 1.0}})
-    assert table.splitlines()[2].startswith("| rule | nan | nan | nan | nan | nan | 1 | ")
+    assert table.splitlines()[2].startswith("| rule | nan | nan | nan | nan | nan | 1 | nan | ")
 
 
 def test_policy_params_are_validated_and_profiles_apply():
@@ -194,8 +195,9 @@ def test_policy_params_are_validated_and_profiles_apply():
 
     base = load_params(ROOT / "params.yaml")
     cfg = policy_config(base)
-    assert cfg.sac.hidden == (256, 256) and cfg.sac.batch == 256 and cfg.output == "sim" and cfg.seeds
+    assert cfg.sac.hidden == (256, 256) and cfg.sac.batch == 256 and cfg.output == "bar" and cfg.seeds
     paper = policy_config(apply_profile(base, "paper", ROOT))
+    assert paper.output == "sim"  # the paper's selection: the check score, not our ABS bar
     assert (paper.sac.gamma, paper.sac.tau, len(paper.seeds)) == (0.99, 0.005, 5)
     # the default profile's policy design departs from the paper's (bench/RESULTS.md); the paper profile keeps it
     t, pt = cfg.train, paper.train
