@@ -135,6 +135,6 @@ plots:
       template: bar_horizontal
       x: distance_gap_m
       y: scenario
-      title: Model-vs-car gap - the policy's stop in the learned model minus on the car (m)
+      title: Model-vs-car gap - each controller's stop in the learned model minus on the car (m)
       x_label: gap (m)
       y_label: scenario

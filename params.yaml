@@ -104,7 +104,7 @@ evaluate:
   track: test_track            # test_track (asphalt / wet basalt) or hil_rig (concrete / ice)
   max_deviation_deg: 1.5       # promotion gate: deviation in every scenario
   reality_gap: true            # the OOD suite on the other platform too (HIL rig vs test track)
-  model_gap: true              # the policy's episodes in the learned model, from the car's start windows
+  model_gap: true              # the policy's, abs's and rule's episodes in the learned model, from the car's start windows
   robustness: true             # in-distribution suite: mass +300 kg, mu -15/+15 %, delay 20/40 ms, noise x2
   log_campaign: true           # the policy's in-distribution runs as raw CAN logs (data/eval/campaign)
   log_format: blf

@@ -56,7 +56,8 @@ def main() -> None:
     ap.add_argument("--policy", nargs="*", default=[], help="policy folders to brake with as well")
     ap.add_argument("--repetitions", type=int, default=5)
     ap.add_argument("--seed", type=int, default=21)
-    ap.add_argument("--draws", type=int, default=8, help="model roll-outs per car run (a physics graph's worlds)")
+    ap.add_argument("--draws", type=int, default=8,
+                    help="model roll-outs per car run (a physics graph's worlds, a latent's draws)")
     a = ap.parse_args()
     torch.set_num_threads(2)
     ctls = controllers(a.policy)
@@ -71,7 +72,7 @@ def main() -> None:
               "mean deceleration, car / model (m/s²) |\n|---|---|---|---|---|---|---|---|")
         for (name, sc), trace in traces.items():
             rows = model_vs_sim(model, trace, ctls[name][1], model.cfg.h, h_max=H_MAX,
-                                draws=a.draws if model.cfg.physics else 1)
+                                draws=a.draws if model.cfg.physics or model.cfg.latent else 1, seed=a.seed)
             c, m = (np.mean([r[f"distance_{k}_m"] for r in rows]) for k in ("sim", "model"))
             lock = {k: sum(r[f"lock_{k}"] for r in rows) for k in ("sim", "model")}
             dec = {k: np.mean([r[f"decel_{k}_mps2"] for r in rows]) for k in ("sim", "model")}

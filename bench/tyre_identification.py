@@ -1,9 +1,9 @@
 """What the recordings tell about the tyre, and what a physics graph made of it (issue "A learned model that is right
-in closed loop from the brake onset"). Per in-distribution straight (40 km/h, noise seeds 5–7) and controller:
-the car's used friction per wheel against its slip in bins (truth channels ``mu_*``; the count in brackets), the
-measured slip's bias against the true one by speed (the ground-speed sensor reads 10 ms after the wheel speeds),
-and, with a model folder, the physics graph's tyre curve at the mean world of each controller's runs per surface.
-Usage: ``python bench/tyre_identification.py [MODEL_DIR]``.
+in closed loop from the brake onset"). On the high- and low-friction straights (40 km/h, noise seeds 5–7), per
+controller: the car's used friction per wheel against its slip in bins (truth channels ``mu_*``; the count in
+brackets), the measured slip's bias against the true one by speed (the ground-speed sensor reads 10 ms after the
+wheel speeds), and, with a physics graph's folder, its tyre curve at the mean world of each controller's runs per
+surface. Usage: ``python bench/tyre_identification.py [MODEL_DIR]``.
 """
 
 from __future__ import annotations
@@ -57,6 +57,8 @@ def main() -> None:
         from pipeline.dynamics import checkpoint
 
         model = checkpoint.load(sys.argv[1])
+        if not model.cfg.physics:
+            raise SystemExit(f"{sys.argv[1]}: not a physics graph (dynamics.graph: physics); it has no tyre curve")
         centres = torch.tensor((BINS[:-1] + BINS[1:]) / 2, dtype=torch.float32)[:, None].repeat(1, 4)
         print(f"\n| {sys.argv[1]}: runs | " + " | ".join(f"{c:.3f}" for c in centres[:, 0].tolist())
               + " |\n|---|" + "---|" * len(centres))

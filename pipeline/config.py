@@ -243,7 +243,7 @@ class EvaluateConfig:
     track: str = "test_track"  #: test_track or hil_rig
     max_deviation_deg: float = 1.5  #: safety gate, every scenario
     reality_gap: bool = True  #: the OOD suite on the HIL rig too (paper Table sim_real_diff)
-    model_gap: bool = True  #: the policy's episodes in the learned model from the car's start windows
+    model_gap: bool = True  #: the policy's (and abs's, rule's) episodes in the learned model from the car's starts
     robustness: bool = True  #: the in-distribution suite under each variant of ROBUSTNESS (policy vs abs)
     log_campaign: bool = True  #: write the policy's in-distribution runs as a raw campaign (iteration loop)
     log_format: str = "blf"

@@ -111,13 +111,17 @@ class ModelEnv:
 
 
 def controller_act(controller: Controller) -> Callable[[torch.Tensor], torch.Tensor]:
-    """A simulator controller acting on the newest observation of the model's windows (reset on first use, one
-    seed per row)."""
+    """A simulator controller acting on the newest observation of the model's windows: one act function per
+    roll-out, the controller reset on its first call (one seed per row) and whenever the row count changes, so no
+    state carries over from an earlier roll-out."""
+    rows = -1
 
     def act(window: torch.Tensor) -> torch.Tensor:
+        nonlocal rows
         obs = window[:, -1].cpu().numpy()
-        if len(getattr(controller, "seeds", ())) != len(obs):
+        if len(obs) != rows:
             controller.reset(np.arange(len(obs), dtype=np.uint64))
+            rows = len(obs)
         return torch.as_tensor(controller.act(obs), device=window.device)
 
     return act

@@ -61,9 +61,18 @@ class ModelConfig:
     @classmethod
     def from_json(cls, d: dict) -> ModelConfig:
         graph = tuple(Node(n["name"], tuple(n["predicts"]), tuple(n["history"]), tuple(n["next_inputs"]),
-                           n["action"], n.get("physics", "")) for n in d["graph"])
+                           n["action"], _equations(n)) for n in d["graph"])
         return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0),
                    tuple(d.get("worlds", ())), d.get("substeps", 5), tuple(d.get("surfaces", ())))
+
+
+def _equations(node: dict) -> str:
+    """A saved node's ``physics`` (``Node.physics``): before the equations had names a physics node said ``true``,
+    and its action input told the hydraulics from the chassis."""
+    physics = node.get("physics", "")
+    if physics is True:
+        return "hydraulics" if node["action"] else "chassis"
+    return physics or ""
 
 
 class ModuleNet(nn.Module):

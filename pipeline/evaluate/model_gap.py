@@ -51,23 +51,24 @@ def distance_to_stop(v_kmh: np.ndarray, dt: float = DT_CONTROL, v_eps: float = V
 
 
 def model_vs_sim(model: Rollable, trace: Trace, make_act: Callable[[int], Act], h: int, h_max: int = 1000,
-                 after_onset_steps: int = 0, draws: int = 1) -> list[dict[str, float]]:
+                 after_onset_steps: int = 0, draws: int = 1, seed: int = 0) -> list[dict[str, float]]:
     """Per episode of ``trace`` (a controller on the car): its closed-loop episode in ``model`` from the same start,
     the controller acting through ``make_act(n)`` (the act function for ``n`` model episodes), and the comparison
     (see the module docstring) with both lock-up verdicts (1.0: a wheel locked, the contract's definition). A
     physics graph draws, per surface of the trace, only the worlds fitted on that surface's recorded runs
     (``closed_loop.surface_worlds``; a surface it has no world of draws from all); with ``draws`` > 1 every start
     is rolled out that many times, and the model's figures are the means over its draws (the lock-up verdict: the
-    share of draws with a lock-up)."""
+    share of draws with a lock-up). The model's draws of surface group ``g`` (in the order the trace first shows
+    the surfaces) come from seed ``seed + g``."""
     data = grid_episodes(trace)
     t0 = torch.minimum(onset_index(data.obs, h) + after_onset_steps, data.length - 2).clamp(min=h - 1)
     surfaces = [s.surface for s in trace.specs]
     model_sp: dict[int, list[np.ndarray]] = {}
-    for surface in dict.fromkeys(surfaces):
+    for g, surface in enumerate(dict.fromkeys(surfaces)):
         idx = torch.tensor([i for i, s in enumerate(surfaces) if s == surface]).repeat(draws)
         sub = EpisodeSet([data.ids[i] for i in idx], data.obs[idx], data.u[idx], data.length[idx])
         with surface_worlds(model, surface):
-            env = ModelEnv(model, sub, h, len(idx), h_max=h_max, v_eps=V_EPS_KMH)
+            env = ModelEnv(model, sub, h, len(idx), h_max=h_max, v_eps=V_EPS_KMH, seed=seed + g)
             window = env.reset_at(torch.arange(len(idx)), t0[idx])
             obs, _ = env.run(window, make_act(len(idx)), h_max)
         pred = torch.cat([window[:, -1:], obs], 1)[..., [I_V, *I_W]].numpy()  # (n, T, 5): v, then the wheels
@@ -89,7 +90,9 @@ def _compare(sim_sp: np.ndarray, model_sp: np.ndarray) -> dict[str, float]:
     n = min(len(sim_sp), int(round(t_model / DT_CONTROL)) + 1, int(round(t_sim / DT_CONTROL)) + 1)
     err = model_sp[:n] - sim_sp[:n]
     pair = (("sim", sim_sp), ("model", model_sp))
-    locked = {side: float(lock_times(x[:, 0], x[:, 1:], DT_CONTROL).sum() > 0) for side, x in pair}
+    ends = {"sim": int(round(t_sim / DT_CONTROL)) + 1, "model": int(round(t_model / DT_CONTROL)) + 1}
+    locked = {side: float(lock_times(x[:ends[side], 0], x[:ends[side], 1:], DT_CONTROL).sum() > 0)
+              for side, x in pair}  # each side until its own standstill, on the measured 50 Hz channels
     decel = {side: float(x[0, 0] - x[n - 1, 0]) / KMH_PER_MS / max((n - 1) * DT_CONTROL, DT_CONTROL)
              for side, x in pair}
     return {"distance_sim_m": d_sim, "distance_model_m": d_model, "distance_gap_m": d_model - d_sim,

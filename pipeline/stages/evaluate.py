@@ -58,7 +58,7 @@ METRICS = {"distance_m": "distance_m", "deviation_deg": "deviation_deg", "lock_t
            "stopping_efficiency": "efficiency"}  #: metric key -> summary (Cell) field
 SCORE_TAG = "ood_mean_efficiency"
 MODEL_GAP_STARTS = (0, 15)  #: model-vs-car starts: at brake onset, and 0.3 s later (steps of 20 ms)
-MODEL_GAP_DRAWS = 4  #: a physics graph's roll-outs per car run (one recorded world each)
+MODEL_GAP_DRAWS = 4  #: roll-outs per car run of a model that draws per episode (physics worlds, a latent)
 MODEL_GAP_REFERENCES = ("abs", "rule")  #: controllers also compared model vs car, in distribution, from the onset
 
 
@@ -194,7 +194,7 @@ def _model_gap(dynamics: str | Path, policy: Policy, suites: dict[str, SuiteRun]
             cases += [(c, lambda n, c=c: controller_act(make_controller(c)), 0) for c in MODEL_GAP_REFERENCES]
         for name, make_act, later in cases:
             rows = model_vs_sim(model, r.traces[name], make_act, model.cfg.h, after_onset_steps=later,
-                                draws=MODEL_GAP_DRAWS if model.cfg.physics else 1)
+                                draws=MODEL_GAP_DRAWS if model.cfg.physics or model.cfg.latent else 1)
             for sc in r.suite.scenarios:
                 reps = [rows[r.episode(sc, k)] for k in range(r.repetitions)]
                 out[f"{r.suite.name}/{sc}/{name}/onset_{round(later * DT_CONTROL * 1000)}ms"] = {

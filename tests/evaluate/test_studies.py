@@ -150,28 +150,41 @@ class Replay:
 
 
 def test_model_vs_sim_is_exact_for_a_model_that_replays_the_car():
-    run = run_suite(IN_DIST, {"policy": make_controller("abs")}, 1, 3)
+    run = run_suite(IN_DIST, {"policy": make_controller("abs")}, 2, 3)
     tr = run.traces["policy"]
     data = grid_episodes(tr)
-    assert data.obs.shape[2] == len(OBS_CHANNELS) and int(data.length[0]) <= data.obs.shape[1]
+    n = len(data)
+    assert n == 6 and data.obs.shape[2] == len(OBS_CHANNELS) and int(data.length[0]) <= data.obs.shape[1]
     t0 = onset_index(data.obs, 20)
-    assert torch.all(data.obs[torch.arange(3), t0, OBS_CHANNELS.index("f_brake")] > 30)
-    assert torch.all(data.obs[torch.arange(3), t0 - 1, OBS_CHANNELS.index("f_brake")] <= 30)
+    assert torch.all(data.obs[torch.arange(n), t0, OBS_CHANNELS.index("f_brake")] > 30)
+    assert torch.all(data.obs[torch.arange(n), t0 - 1, OBS_CHANNELS.index("f_brake")] <= 30)
     act = lambda w: torch.full((len(w), 4), 3)  # noqa: E731
+    asked: list[int] = []
+
+    def make(k):
+        asked.append(k)
+        return act
+
     for later in (0, 15):
-        rows = model_vs_sim(Replay(data.obs, 20), tr, lambda n: act, 20, after_onset_steps=later)
+        rows = model_vs_sim(Replay(data.obs, 20), tr, make, 20, after_onset_steps=later)
         for r in rows:
             assert r["distance_model_m"] == pytest.approx(r["distance_sim_m"], abs=1e-6)
             assert r["v_rmse_kmh"] == pytest.approx(0.0, abs=1e-6) and r["w_rmse_kmh"] == pytest.approx(0, abs=1e-6)
-    # the car's distance from onset matches the braking metrics' distance (same stop, grid vs 100 Hz truth)
-    rows = model_vs_sim(Replay(data.obs, 20), tr, lambda n: act, 20)
+    assert asked == [2, 2, 2] * 2  # one act function per surface group: its two runs
+    rows = model_vs_sim(Replay(data.obs, 20), tr, make, 20)
     assert all(r["lock_sim"] == r["lock_model"] == 0.0 for r in rows)  # abs locks no wheel, nor does its replay
     assert all(r["decel_model_mps2"] == pytest.approx(r["decel_sim_mps2"]) and r["decel_sim_mps2"] > 3 for r in rows)
-    thrice = model_vs_sim(Replay(data.obs, 20), tr, lambda n: act, 20, draws=3)  # means over equal draws
-    assert all(a == pytest.approx(b) for a, b in zip(thrice, rows, strict=True))
-    for i, r in enumerate(rows):
-        assert r["distance_sim_m"] == pytest.approx(run.results[IN_DIST.scenarios[i]]["policy"][0]["distance_m"],
-                                                    rel=0.08)
+    asked.clear()
+    thrice = model_vs_sim(Replay(data.obs, 20), tr, make, 20, draws=3)  # means over draws of the right runs
+    assert asked == [6, 6, 6] and all(a == pytest.approx(b) for a, b in zip(thrice, rows, strict=True))
+    # the car's distance from onset matches the braking metrics' distance (same stop, grid vs 100 Hz truth)
+    for sc in IN_DIST.scenarios:
+        for k in range(2):
+            assert rows[run.episode(sc, k)]["distance_sim_m"] == pytest.approx(
+                run.results[sc]["policy"][k]["distance_m"], rel=0.08)
+    locking = run_suite(IN_DIST, {"policy": make_controller("no_control")}, 1, 3).traces["policy"]
+    rows = model_vs_sim(Replay(grid_episodes(locking).obs, 20), locking, lambda k: act, 20)
+    assert all(r["lock_sim"] == r["lock_model"] == 1.0 for r in rows)  # no_control locks on every surface
 
 
 def test_suite_frame_holds_every_episode_on_the_grid():

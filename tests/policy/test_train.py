@@ -177,6 +177,23 @@ def test_target_says_per_surface_whether_the_policy_stops_shorter_than_every_bas
         "high yes (+0.10 m), low yes (+0.10 m).")
 
 
+def test_controller_act_resets_its_controller_for_every_new_roll_out():
+    """Two roll-outs of the same size with one controller: the second starts from a reset, not from the first's
+    state (a rule or abs remembers its phase); a change of the row count resets as well."""
+    from pipeline.sim.controllers import Controller
+
+    class Stepping(Controller):
+        def act(self, obs):
+            self.n += 1
+            return np.full((len(obs), 4), self.n, dtype=np.int64)
+
+    c, w = Stepping(), torch.zeros(3, 20, 18)
+    first = controller_act(c)
+    assert [int(first(w)[0, 0]) for _ in range(3)] == [1, 2, 3]
+    second = controller_act(c)  # the same controller, the same three rows
+    assert int(second(w)[0, 0]) == 1 and int(second(torch.zeros(5, 20, 18))[0, 0]) == 1
+
+
 def test_model_returns_follow_the_reward_and_the_controller(model, episodes):
     env = ModelEnv(model, episodes[0], 20, 16, h_max=60, braking_starts=True)
     a = model_returns(env, controller_act(make_controller("no_control")), 15.5, 2.68, seed=4)
