@@ -54,7 +54,8 @@ def model_vs_sim(model: Rollable, trace: Trace, make_act: Callable[[int], Act], 
                  after_onset_steps: int = 0, draws: int = 1, seed: int = 0) -> list[dict[str, float]]:
     """Per episode of ``trace`` (a controller on the car): its closed-loop episode in ``model`` from the same start,
     the controller acting through ``make_act(n)`` (the act function for ``n`` model episodes), and the comparison
-    (see the module docstring) with both lock-up verdicts (1.0: a wheel locked, the contract's definition). A
+    (see the module docstring) with both lock-up verdicts (1.0: a wheel locked, the contract's thresholds on the
+    measured 50 Hz channels). A
     physics graph draws, per surface of the trace, only the worlds fitted on that surface's recorded runs
     (``closed_loop.surface_worlds``; a surface it has no world of draws from all); with ``draws`` > 1 every start
     is rolled out that many times, and the model's figures are the means over its draws (the lock-up verdict: the
@@ -87,10 +88,10 @@ def _compare(sim_sp: np.ndarray, model_sp: np.ndarray) -> dict[str, float]:
     """One start's comparison: speeds ``(T, 5)`` (km/h; v, then the wheels) on the car and in the model."""
     d_sim, t_sim = distance_to_stop(sim_sp[:, 0])
     d_model, t_model = distance_to_stop(model_sp[:, 0])
-    n = min(len(sim_sp), int(round(t_model / DT_CONTROL)) + 1, int(round(t_sim / DT_CONTROL)) + 1)
+    ends = {"sim": int(round(t_sim / DT_CONTROL)) + 1, "model": int(round(t_model / DT_CONTROL)) + 1}
+    n = min(len(sim_sp), *ends.values())
     err = model_sp[:n] - sim_sp[:n]
     pair = (("sim", sim_sp), ("model", model_sp))
-    ends = {"sim": int(round(t_sim / DT_CONTROL)) + 1, "model": int(round(t_model / DT_CONTROL)) + 1}
     locked = {side: float(lock_times(x[:ends[side], 0], x[:ends[side], 1:], DT_CONTROL).sum() > 0)
               for side, x in pair}  # each side until its own standstill, on the measured 50 Hz channels
     decel = {side: float(x[0, 0] - x[n - 1, 0]) / KMH_PER_MS / max((n - 1) * DT_CONTROL, DT_CONTROL)

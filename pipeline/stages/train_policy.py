@@ -70,12 +70,15 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     window_env = ModelEnv(model, train_eps, model.cfg.h, MODEL_WINDOW_EPISODES, cfg.train.h_max, seed=0,
                           device=device, braking_starts=True)
 
+    def with_bar(rec: dict[str, float]) -> dict[str, float]:
+        """A check's record with its ABS bar score against ``abs``'s check (``sim.bar``)."""
+        return rec | {"sim.bar": bar_score(rec, baselines["abs"])}
+
     def evaluate(policy: Policy) -> dict[str, float]:
         """A window's checks of the current policy, deterministic: the simulated car, and the model from fixed
         starts (the training episodes' ``return`` mixes the exploring policies of several windows)."""
-        rec = check.policy(policy) | model_returns(window_env, rollout_act(policy), cfg.steering_ratio,
-                                                   cfg.wheelbase_m)
-        return rec | {"sim.bar": bar_score(rec, baselines["abs"])}
+        return with_bar(check.policy(policy)) | model_returns(window_env, rollout_act(policy), cfg.steering_ratio,
+                                                              cfg.wheelbase_m)
 
     with tracking.stage_run("train_policy", {"policy": params.get("policy", {})},
                             tags={**provenance, "device": device}) as parent, atomic_dir(out) as tmp:
@@ -109,9 +112,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         _write_rows(tmp / "learning_curves.csv", rows)
         plot_curves(rows, tmp / "learning_curves.png", baselines)
         final = checkpoint.load(tmp)
-        scores = {**baselines, "policy": check.policy(final)}
-        for name in scores:
-            scores[name] = scores[name] | {"sim.bar": bar_score(scores[name], baselines["abs"])}
+        scores = {name: with_bar(rec) for name, rec in {**baselines, "policy": check.policy(final)}.items()}
         scores["policy"] |= target(scores)
         env = ModelEnv(model, train_eps, model.cfg.h, MODEL_CHECK_EPISODES, cfg.train.h_max, seed=0, device=device,
                        braking_starts=True)
