@@ -2,7 +2,8 @@
 
 A bundle folder holds ``policy.ts`` (TorchScript) and ``policy.onnx`` (ONNX opset 17), both mapping
 ``window (B, h, 18)`` float32 observations in contract units (oldest first; the normalisation is inside the
-graph) to ``logits (B, 4, 4)`` and ``codes (B, 4)`` int64 (wheel order fl, fr, rl, rr; contract valve codes;
+graph) — and, for a policy whose actor or yaw guard takes it, ``heading (B,)``, the heading error since brake onset
+in rad — to ``logits (B, 4, 4)`` and ``codes (B, 4)`` int64 (wheel order fl, fr, rl, rr; contract valve codes;
 for a policy whose decisions are slip targets, ``policy/decisions.py``, the graph holds the inner loop too and
 ``logits`` is the one-hot of the codes);
 ``normalisation.json`` (mean and std per channel and the input's layout with its slip features, for anyone
@@ -57,9 +58,10 @@ class PolicyGraph(nn.Module):
 
 
 def _example(policy: Policy) -> tuple[torch.Tensor, ...]:
-    """Example inputs: the window, and for a heading policy the heading error (B,) rad."""
+    """Example inputs: the window, and for a policy that takes it (its actor or its yaw guard) the heading error
+    since onset (B,) rad."""
     window = torch.zeros(2, policy.h, len(OBS_CHANNELS))
-    return (window, torch.zeros(2)) if policy.heading else (window,)
+    return (window, torch.zeros(2)) if policy.takes_heading else (window,)
 
 
 def export_torchscript(policy: Policy, path: Path) -> None:
@@ -81,7 +83,7 @@ def export_onnx(policy: Policy, path: Path) -> None:
 
 class Runtime:
     """A loaded export: ``logits(window[, heading])`` and ``act(...)`` on numpy arrays ``(B, h, 18)`` float32 (and
-    the heading error ``(B,)`` rad for a heading policy: ``takes_heading``)."""
+    the heading error ``(B,)`` rad for a policy whose actor or yaw guard takes it: ``takes_heading``)."""
 
     kind: str
     takes_heading: bool = False
@@ -148,9 +150,9 @@ class Verification:
 
 
 def verify(policy: Policy, runtime: Runtime, states: np.ndarray) -> Verification:
-    """Codes and logits of ``runtime`` vs the torch policy on ``states (N, h, 18)`` (a heading policy with heading
-    errors spread over +-3 deg, the same for both)."""
-    heading = np.linspace(-0.05, 0.05, len(states), dtype=np.float32) if policy.heading else None
+    """Codes and logits of ``runtime`` vs the torch policy on ``states (N, h, 18)`` (for a policy that takes the
+    heading error, with heading errors spread over +-3 deg, the same for both)."""
+    heading = np.linspace(-0.05, 0.05, len(states), dtype=np.float32) if policy.takes_heading else None
     with torch.no_grad():
         ref = policy.code_scores(torch.as_tensor(states, dtype=torch.float32),
                                  None if heading is None else torch.from_numpy(heading)).numpy()
@@ -189,7 +191,7 @@ def write_bundle(policy: Policy, out: str | Path, states: np.ndarray, dbc: Path,
             "inputs": {"window": ["batch", policy.h, len(OBS_CHANNELS)],
                        **({"heading": ["batch"], "heading_params": {"steering_ratio": policy.steering_ratio,
                                                                     "wheelbase_m": policy.wheelbase_m}}
-                          if policy.heading else {})},
+                          if policy.takes_heading else {})},
             "outputs": {"logits": ["batch", 4, 4], "codes": ["batch", 4]},
             "decisions": describe(policy.decisions),  # slip: the graph holds the inner loop; logits are one-hot codes
             "dbc": dbc.name, "signal_map": signals.name,

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from pipeline.contract import N_VALVE_CODES
-from pipeline.policy.decisions import check_kind, valve_codes
+from pipeline.policy.decisions import check_kind, uses_heading, valve_codes
 from pipeline.policy.features import state_features
 from pipeline.policy.nets import Actor
 from pipeline.policy.reward import Heading
@@ -23,7 +23,7 @@ class Policy:
     themselves (``valve``, the paper's) or slip targets that the window's inner loop turns into codes (``slip``).
     ``heading``: the actor also takes the heading error integrated since the episode began (rad; ``psi`` below),
     which the car's controller keeps (:class:`HeadingIntegrator`) with the car's ``steering_ratio`` and
-    ``wheelbase_m``.
+    ``wheelbase_m``; the yaw guard of ``slip_yaw`` decisions takes it too (``takes_heading``).
     """
 
     def __init__(self, actor: Actor, obs_mean: torch.Tensor, obs_std: torch.Tensor, h: int,
@@ -32,6 +32,11 @@ class Policy:
         self.actor, self.obs_mean, self.obs_std, self.h = actor.eval(), obs_mean, obs_std, h
         self.decisions = check_kind(decisions)
         self.heading, self.steering_ratio, self.wheelbase_m = heading, steering_ratio, wheelbase_m
+
+    @property
+    def takes_heading(self) -> bool:
+        """Whether the codes depend on the heading error since onset: the actor's input or the yaw guard."""
+        return self.heading or uses_heading(self.decisions)
 
     def state(self, window: torch.Tensor, psi: torch.Tensor | None = None) -> torch.Tensor:
         """The network input (``features.py``): the normalised window, the slip per step and wheel, and for a
@@ -47,9 +52,10 @@ class Policy:
                       self.obs_std.detach().cpu().clone(), self.h, self.decisions, self.heading, self.steering_ratio,
                       self.wheelbase_m)
 
-    def codes(self, window: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
-        """Valve codes ``(B, 4)`` that the choices ``(B, 4)`` mean for windows ``(B, h, 18)``."""
-        return valve_codes(self.decisions, window, choice, self.steering_ratio, self.wheelbase_m)
+    def codes(self, window: torch.Tensor, choice: torch.Tensor, psi: torch.Tensor | None = None) -> torch.Tensor:
+        """Valve codes ``(B, 4)`` that the choices ``(B, 4)`` mean for windows ``(B, h, 18)`` (and the heading
+        errors since onset ``psi (B,)``, rad, which the yaw guard firms up with)."""
+        return valve_codes(self.decisions, window, choice, self.steering_ratio, self.wheelbase_m, psi)
 
     def code_scores(self, window: torch.Tensor, psi: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 4, 4)`` per wheel and valve code, whose argmax is the command: the actor's logits for ``valve``
@@ -57,7 +63,7 @@ class Policy:
         logits = self.actor(self.state(window, psi))
         if self.decisions == "valve":
             return logits
-        return torch.nn.functional.one_hot(self.codes(window, logits.argmax(-1)), N_VALVE_CODES).to(logits.dtype)
+        return torch.nn.functional.one_hot(self.codes(window, logits.argmax(-1), psi), N_VALVE_CODES).to(logits.dtype)
 
     @torch.no_grad()
     def act(self, window: np.ndarray | torch.Tensor, psi: np.ndarray | torch.Tensor | None = None) -> np.ndarray:
@@ -77,10 +83,13 @@ class FixedChoices:
                  steering_ratio: float = 15.5, wheelbase_m: float = 2.68) -> None:
         self.choice, self.decisions, self.h = torch.tensor(choice), check_kind(decisions), h
         self.steering_ratio, self.wheelbase_m = steering_ratio, wheelbase_m
+        self.takes_heading = uses_heading(self.decisions)
 
     def act(self, window: np.ndarray | torch.Tensor, psi: np.ndarray | None = None) -> np.ndarray:
         w = torch.as_tensor(np.asarray(window, dtype=np.float32))
-        codes = valve_codes(self.decisions, w, self.choice.expand(len(w), -1), self.steering_ratio, self.wheelbase_m)
+        p = None if psi is None else torch.as_tensor(np.asarray(psi, dtype=np.float32))
+        codes = valve_codes(self.decisions, w, self.choice.expand(len(w), -1), self.steering_ratio, self.wheelbase_m,
+                            p)
         return codes.numpy().astype(np.int64)
 
 
@@ -108,21 +117,21 @@ class HeadingIntegrator:
 
 def rollout_act(policy: Policy) -> Callable[[torch.Tensor], torch.Tensor]:
     """``policy`` as a function of the successive windows of one closed-loop roll-out (``ModelEnv.run``): codes on
-    the windows' device; a heading policy gets the heading error integrated over the roll-out's newest samples
-    (from 0 at its first window). Make a new one per roll-out."""
+    the windows' device; a policy that takes the heading error (``Policy.takes_heading``) gets it integrated over
+    the roll-out's newest samples (from 0 at its first window). Make a new one per roll-out."""
     heading = HeadingIntegrator(policy.steering_ratio, policy.wheelbase_m)
 
     def act(window: torch.Tensor) -> torch.Tensor:
         w = window.cpu()
-        psi = heading.update(w[:, -1].numpy()) if policy.heading else None
+        psi = heading.update(w[:, -1].numpy()) if policy.takes_heading else None
         return torch.as_tensor(policy.act(w, psi), device=window.device)
 
     return act
 
 
 class PolicyController(Controller):
-    """Runs a :class:`Policy` on the simulator's measured 50 Hz observations (keeps the h-step window and, for a
-    heading policy, the heading error)."""
+    """Runs a :class:`Policy` on the simulator's measured 50 Hz observations (keeps the h-step window and the
+    heading error since onset, for the actor's input and the yaw guard)."""
 
     name = "policy"
 
@@ -141,4 +150,4 @@ class PolicyController(Controller):
         else:
             self.window = np.concatenate([self.window[:, 1:], obs[:, None].astype(np.float32)], axis=1)
         psi = self.heading.update(obs)
-        return self.policy.act(self.window, psi if self.policy.heading else None)
+        return self.policy.act(self.window, psi if self.policy.takes_heading else None)

@@ -33,7 +33,13 @@ than ``SELECT_LOW_MARGIN_MPA`` above it they decrease; further below the partner
 the initial build-up that can be one code-3 cycle, ~4 MPa: a known gap, ``bench/RESULTS.md``). The guard firms
 up with the speed, because the yaw a given pressure difference makes grows with it: between ``YAW_FIRM_KMH`` (40
 and 80 km/h) both thresholds move down by up to ``YAW_FIRM_MPA`` (from 80 km/h a guarded wheel decreases as soon as
-it is above its partner, and holds from 0.8 MPa below it). The policy still
+it is above its partner, and holds from 0.8 MPa below it). It also firms up with the heading error ``psi`` the car
+has built up since the brake onset (the integrated yaw-rate error, ``reward.Heading``; the one thing about the stop
+a 0.4 s window cannot show), on the side the car has turned towards: between ``HEADING_FIRM_DEG`` (1.0 and 1.4 deg)
+the thresholds move down by up to ``YAW_FIRM_MPA`` as well, the larger of the two shifts counting. A 0.35 MPa
+difference between the front wheels, inside the guard's band, turns the car at 0.02 rad/s on wet basalt at 55 km/h
+for over a second (1.51 deg); the bar allows 1.5 deg, and 1.0 deg lies beyond what any 40 km/h stop of the
+policies reached. The policy still
 chooses how hard each wheel brakes; the guard keeps the yaw moment that choice makes in bounds, as select-low does
 for one wheel. Measured on fixed choices (``bench/slip_decisions.py``): slip target 0.10 on every wheel turns the
 car by 23 deg on split friction without the guard, 0.9 deg with it, and stops in 15.5 m (``abs``: 15.2 m,
@@ -45,6 +51,8 @@ brakes without locking and the choices differ in what the policy is there for (h
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 
@@ -71,6 +79,7 @@ YAW_WINDOW_TOL = 0.001  #: heading change over the window (rad) beyond which the
 YAW_HOLD_MPA = 0.3  #: a guarded wheel holds from this far below its axle partner's pressure (MPa)
 YAW_FIRM_KMH = (40.0, 80.0)  #: between these speeds (km/h) the guard's thresholds move down by ...
 YAW_FIRM_MPA = SELECT_LOW_MARGIN_MPA  #: ... this much (MPa): above 80 km/h a guarded wheel decreases above its partner
+HEADING_FIRM_DEG = (1.0, 1.4)  #: between these heading errors since onset (deg) the guard firms up by YAW_FIRM_MPA too
 LEFT = torch.tensor([True, False, True, False])  #: fl, fr, rl, rr: the wheels on the left
 
 
@@ -107,16 +116,19 @@ def capped_at_partner(codes: torch.Tensor, p: torch.Tensor, hold_below_mpa: floa
     """``codes (B, 4)`` for wheels that may not build above their axle partner, pressures ``p (B, 4)`` (MPa): from
     ``hold_below_mpa`` below the partner's pressure every code but decrease becomes hold, and more than
     ``SELECT_LOW_MARGIN_MPA`` above it the wheel decreases (select-low, and the yaw guard); ``lower_mpa`` (MPa,
-    scalar or ``(B, 1)``) moves both thresholds down."""
+    scalar, ``(B, 1)`` or per wheel ``(B, 4)``) moves both thresholds down."""
     excess = p - p[:, PARTNER] + lower_mpa
     hold = torch.where(codes == int(Valve.DECREASE), codes, torch.full_like(codes, int(Valve.HOLD)))
     return torch.where(excess > SELECT_LOW_MARGIN_MPA, torch.full_like(codes, int(Valve.DECREASE)),
                        torch.where(excess > -hold_below_mpa, hold, codes))
 
 
-def yaw_guard(window: torch.Tensor, codes: torch.Tensor, steering_ratio: float, wheelbase_m: float) -> torch.Tensor:
+def yaw_guard(window: torch.Tensor, codes: torch.Tensor, steering_ratio: float, wheelbase_m: float,
+              psi: torch.Tensor | None = None) -> torch.Tensor:
     """Valve codes ``(B, 4)`` with the yaw guard applied (module docstring) for windows ``(B, h, 18)``; its
-    thresholds firm up with the speed (``YAW_FIRM_KMH``): the yaw a pressure difference makes grows with it."""
+    thresholds firm up with the speed (``YAW_FIRM_KMH``: the yaw a pressure difference makes grows with it) and,
+    given the heading errors since onset ``psi (B,)`` (rad, + = turned left), on the side the car has turned
+    towards with their size (``HEADING_FIRM_DEG``)."""
     b, h, c = window.shape
     err = yaw_error(window.reshape(-1, c), steering_ratio, wheelbase_m).view(b, h)  # rad/s, + = turning left
     rate, turned = err[:, -YAW_SAMPLES:].mean(1), err.sum(1) * DT_CONTROL
@@ -125,18 +137,30 @@ def yaw_guard(window: torch.Tensor, codes: torch.Tensor, steering_ratio: float, 
     left = LEFT.to(window.device)[None, :]
     guarded = (to_left[:, None] & left) | (to_right[:, None] & ~left)
     lo, hi = YAW_FIRM_KMH
-    firm = YAW_FIRM_MPA * ((window[:, -1, I_V] - lo) / (hi - lo)).clamp(0.0, 1.0)
-    return torch.where(guarded, capped_at_partner(codes, window[:, -1, I_P], YAW_HOLD_MPA, firm[:, None]), codes)
+    firm = (YAW_FIRM_MPA * ((window[:, -1, I_V] - lo) / (hi - lo)).clamp(0.0, 1.0))[:, None].expand(b, 4)
+    if psi is not None:
+        psi = psi.to(window)
+        lo, hi = (math.radians(x) for x in HEADING_FIRM_DEG)
+        by_heading = YAW_FIRM_MPA * ((psi.abs() - lo) / (hi - lo)).clamp(0.0, 1.0)[:, None]
+        side = ((psi > 0)[:, None] & left) | ((psi < 0)[:, None] & ~left)  # the wheels that turned the car
+        firm = torch.maximum(firm, torch.where(side, by_heading, torch.zeros_like(by_heading)))
+    return torch.where(guarded, capped_at_partner(codes, window[:, -1, I_P], YAW_HOLD_MPA, firm), codes)
 
 
 def valve_codes(kind: str, window: torch.Tensor, choice: torch.Tensor, steering_ratio: float,
-                wheelbase_m: float) -> torch.Tensor:
+                wheelbase_m: float, psi: torch.Tensor | None = None) -> torch.Tensor:
     """The valve codes ``(B, 4)`` that choices ``(B, 4)`` mean under ``kind``, for windows ``(B, h, 18)``; the yaw
-    guard of ``slip_yaw`` needs the car's steering ratio and wheelbase (m) for the kinematic yaw rate."""
+    guard of ``slip_yaw`` needs the car's steering ratio and wheelbase (m) for the kinematic yaw rate, and firms
+    up with the heading errors since onset ``psi (B,)`` (rad) when given (``uses_heading``)."""
     if kind == "valve":
         return choice
     codes = slip_codes(window, choice)
-    return yaw_guard(window, codes, steering_ratio, wheelbase_m) if kind == "slip_yaw" else codes
+    return yaw_guard(window, codes, steering_ratio, wheelbase_m, psi) if kind == "slip_yaw" else codes
+
+
+def uses_heading(kind: str) -> bool:
+    """Whether the codes of ``kind`` depend on the heading error since onset (the yaw guard's)."""
+    return check_kind(kind) == "slip_yaw"
 
 
 def describe(kind: str) -> dict:
@@ -151,5 +175,6 @@ def describe(kind: str) -> dict:
     if kind == "slip_yaw":
         out["yaw_guard"] = {"yaw_rate_tol_rad_s": YAW_RATE_TOL, "samples": YAW_SAMPLES,
                             "window_heading_tol_rad": YAW_WINDOW_TOL, "hold_mpa": YAW_HOLD_MPA,
-                            "firm_kmh": list(YAW_FIRM_KMH), "firm_mpa": YAW_FIRM_MPA}
+                            "firm_kmh": list(YAW_FIRM_KMH), "firm_mpa": YAW_FIRM_MPA,
+                            "firm_heading_deg": list(HEADING_FIRM_DEG)}
     return out

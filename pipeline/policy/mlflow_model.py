@@ -1,7 +1,9 @@
 """The braking policy as an MLflow pyfunc "model from code": weights and config are artefacts, nothing pickled.
 
 Input: ``window (B, h, 18)`` float32 observations in contract units (oldest first). Output: valve codes
-``(B, 4)`` int64 in wheel order fl, fr, rl, rr (contract action codes).
+``(B, 4)`` int64 in wheel order fl, fr, rl, rr (contract action codes). One window carries no history, so the
+heading error since brake onset that a heading policy's actor and the yaw guard take is 0 here: on the car, run the
+deployment bundle's controller (``reinvbc pull``), which integrates it.
 """
 
 from __future__ import annotations

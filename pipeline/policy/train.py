@@ -123,7 +123,7 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
             new = agent.act(s, gen=gen)
         decide = env.steps % p.decision_steps == 0  # a new choice every decision_steps of each episode
         u = torch.where(decide[:, None], new, u)
-        window2, term, trunc = env.step(policy.codes(window, u))
+        window2, term, trunc = env.step(policy.codes(window, u, heading.psi))
         paper = reward_terms(window2[:, -1], steering_ratio, wheelbase_m)  # the contract's
         terms = paper if tuple(p.slip_band) == SLIP_BAND else reward_terms(window2[:, -1], steering_ratio,
                                                                           wheelbase_m, band=p.slip_band)

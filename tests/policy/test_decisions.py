@@ -10,6 +10,7 @@ import torch
 from pipeline.contract import DT_CONTROL, OBS_CHANNELS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, Valve
 from pipeline.policy.act import FixedChoices, PolicyController
 from pipeline.policy.decisions import (
+    HEADING_FIRM_DEG,
     SELECT_LOW,
     SELECT_LOW_MARGIN_MPA,
     YAW_RATE_TOL,
@@ -202,6 +203,35 @@ def test_the_yaw_guard_firms_up_with_the_speed():
     below = (4.5, 5.0, 3.0, 3.0)
     assert valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, below), ch, *CAR)[0, 0] == Valve.INCREASE
     assert valve_codes("slip_yaw", _turning(2 * YAW_RATE_TOL, below, v=100.0), ch, *CAR)[0, 0] == Valve.HOLD
+
+
+def test_the_yaw_guard_firms_up_with_the_heading_error_on_the_side_that_turned_the_car():
+    """At 30 km/h a guarded front wheel 0.2 MPa above its partner holds (inside the band); once the car has turned
+    by the upper heading threshold since onset towards that side it releases, halfway there it still holds, and a
+    heading error towards the other side (the car turning back) changes nothing."""
+    ch = torch.full((1, 4), MID)
+    pressures = (5.0, 5.2, 3.0, 3.0)  # fr above fl, the car turning right
+    lo, hi = (math.radians(x) for x in HEADING_FIRM_DEG)
+    w = _turning(-2 * YAW_RATE_TOL, pressures)
+    fr = {psi: valve_codes("slip_yaw", w, ch, *CAR, torch.tensor([psi]))[0, 1]
+          for psi in (0.0, -0.5 * (lo + hi), -hi, hi)}
+    assert valve_codes("slip_yaw", w, ch, *CAR)[0, 1] == Valve.HOLD == fr[0.0] == fr[-0.5 * (lo + hi)]
+    assert fr[-hi] == Valve.DECREASE and fr[hi] == Valve.HOLD
+    assert valve_codes("slip_yaw", w, ch, *CAR, torch.tensor([-hi]))[0, 0] == Valve.INCREASE  # fl is not guarded
+
+
+def test_the_heading_error_keeps_an_asymmetric_choice_straight_on_low_friction():
+    """On the true dynamics, 70 km/h on wet basalt (the evaluation's 5 noise seeds): the left wheels at target 0.14
+    and the right at 0.06 leave a front pressure difference inside the guard's band that turns the car by 3.5 deg
+    when the guard sees only its 0.4 s window; with the heading error since onset it stays within the 1.5 deg gate
+    (bench/RESULTS.md)."""
+    specs = [make_episode("low_adhesion_straight", 70.0, seed=21 * 1000 + r) for r in range(5)]
+    firm = PolicyController(FixedChoices((3, 1, 3, 1), "slip_yaw"))
+    window_only = PolicyController(FixedChoices((3, 1, 3, 1), "slip_yaw"))
+    window_only.policy.takes_heading = False  # the controller passes no heading error: the guard of before
+    dev = {k: max(m.deviation_deg for m in run_episodes(specs, c).all_metrics())
+           for k, c in (("firm", firm), ("window", window_only))}
+    assert dev["firm"] < 1.5 < 2.5 < dev["window"]
 
 
 def test_one_slip_target_with_the_yaw_guard_stops_straight_from_100_kmh():
