@@ -25,6 +25,9 @@ decode:
   brake_on_n: 30.0             # brake onset: pedal force rises above (N)
   brake_off_n: 15.0            # release: falls below (N)
   v_eps_kmh: 1.0               # standstill
+  segment: applications        # applications: brake applications to standstill; whole: each log as gap-free
+                               #   segments (checking a logger / map / car; not for training); `decode --whole-log`
+  min_segment_s: 1.0           # whole: shortest segment kept (s)
   workers: 2                   # logs decoded in parallel
   val_share: 0.1667            # validation share for logs without a run sheet (hash-assigned)
   strict: false                # fail when any log is quarantined

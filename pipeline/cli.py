@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from pipeline.names import CONTROLLER_NAMES, SCENARIO_NAMES, TRACK_NAMES
+
 DESCRIPTION = """\
 ReinVBC: learn an anti-lock braking controller from test-track CAN logs by offline model-based RL.
 
@@ -54,43 +56,67 @@ def _decode_cfg(a: argparse.Namespace):
 
 
 def _cmd_decode(a: argparse.Namespace) -> int:
+    import dataclasses
+
     from pipeline.stages import decode
 
     cfg = _decode_cfg(a)
+    if a.whole_log:
+        cfg = dataclasses.replace(cfg, params=dataclasses.replace(cfg.params, segment="whole"))
     result = decode.run(a.inputs, cfg, a.out, a.metrics, track=not a.no_track)
     c = result.counts()
+    what = "segments" if cfg.params.segment == "whole" else "episodes"
     print(f"{c['logs']} logs: {c['accepted']} accepted, {c['warnings']} with warnings, {c['quarantined']} "
-          f"quarantined -> {c['episodes']} episodes in {a.out} (report: {a.out}/quality.md)")
+          f"quarantined -> {c['episodes']} {what} in {a.out} (report: {a.out}/quality.md)")
     for r in result.reports:
         if r["status"] == "quarantined":
             print(f"  quarantined {r['path']}: {'; '.join(r['reasons'])}")
+        elif r.get("no_episode"):
+            print(f"  no {what[:-1]} from {r['path']}: {r['no_episode']}")
     return 0
 
 
 def _cmd_report(a: argparse.Namespace) -> int:
     from pipeline.canbus.build import decode_context
     from pipeline.canbus.report import braking_report
-    from pipeline.sim.vehicle import VehicleParams
 
     cfg = _decode_cfg(a)
     db, smap, _, _ = decode_context(cfg.dbc, cfg.signals)
-    car = VehicleParams()
-    rep = braking_report(a.log, db, smap, a.steering_ratio or car.steering_ratio, a.wheelbase or car.wheelbase_m,
-                         a.mu, a.plot, cfg.params)
+    rep = braking_report(a.log, db, smap, a.steering_ratio, a.wheelbase, a.mu, a.plot, cfg.params)
     if a.json:
         print(json.dumps(rep, indent=2, default=float))
         return 0 if rep["quality"]["status"] != "quarantined" else 1
+
+    def num(x: float, spec: str, unit: str = "") -> str:
+        return "n/a" if x != x else f"{x:{spec}}{unit}"
+
     q = rep["quality"]
     print(f"{rep['log']}: {q['status']}" + "".join(f"\n  ! {x}" for x in q["reasons"] + q["warnings"]))
+    if rep["missing_channels"]:
+        print(f"  not in the signal map: {', '.join(rep['missing_channels'])}")
     for ap in rep["applications"]:
-        locks = ", ".join(f"{w}={t:.2f}s" for w, t in zip(("fl", "fr", "rl", "rr"), ap["lock_time_per_wheel_s"],
-                                                          strict=True))
+        locks = ", ".join(f"{w}={num(t, '.2f', 's')}" for w, t in zip(("fl", "fr", "rl", "rr"),
+                                                                    ap["lock_time_per_wheel_s"], strict=True))
+        lock = {True: "YES", False: "no", None: "n/a"}[ap["lockup"]]
         eff = ap["stopping_efficiency"]
         print(f"stop {ap['index']}: v0 {ap['v0_kmh']:.1f} km/h, distance {ap['distance_m']:.2f} m in "
-              f"{ap['stop_time_s']:.2f} s, deviation {ap['deviation_deg']:.2f} deg "
-              f"(lateral {ap['lateral_offset_m']:.2f} m), lock-up {'YES' if ap['lockup'] else 'no'} ({locks})"
+              f"{ap['stop_time_s']:.2f} s, deviation {num(ap['deviation_deg'], '.2f', ' deg')} "
+              f"(lateral {num(ap['lateral_offset_m'], '.2f', ' m')}), lock-up {lock} ({locks})"
               + (f", efficiency {eff:.2f}" if eff == eff else "")
               + (f"  -> {ap['plot']}" if "plot" in ap else ""))
+        why: dict[str, list[str]] = {}
+        for metric, reason in ap["not_computed"].items():
+            why.setdefault(reason, []).append(metric)
+        for reason, metrics in why.items():
+            print(f"  not computed: {', '.join(metrics)} ({reason})")
+        if ap.get("plot_left_out"):
+            print(f"  plot drawn without {', '.join(ap['plot_left_out'])} (not in this log)")
+    if not rep["applications"] and q["status"] != "quarantined":
+        print(f"no stop in this log: {q['no_episode']}" + ("; no plot written" if a.plot else ""))
+    geo = rep["vehicle_params"]
+    if geo["assumed"] and any(ap["deviation_deg"] == ap["deviation_deg"] for ap in rep["applications"]):
+        print(f"note: deviation uses the {' and '.join(geo['assumed'])} of the {geo['source'][geo['assumed'][0]]}; "
+              "give --steering-ratio/--wheelbase or vehicle_params in the signal map")
     if rep["partial_applications"]:
         print(f"{rep['partial_applications']} brake application(s) without standstill skipped")
     return 0 if q["status"] != "quarantined" else 1
@@ -274,10 +300,6 @@ def _decode_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from pipeline.sim.campaign import TRACKS
-    from pipeline.sim.controllers import CONTROLLERS
-    from pipeline.sim.scenarios import CATALOGUE
-
     p = argparse.ArgumentParser(prog="reinvbc", description=DESCRIPTION,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -304,17 +326,22 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--strict", action="store_true", help="fail if any log is quarantined")
     d.add_argument("--metrics", help="also write the summary counts here (DVC metrics)")
     d.add_argument("--no-track", action="store_true", help="do not log an MLflow run")
+    d.add_argument("--whole-log", action="store_true", help="keep each log whole, as gap-free segments on the "
+                   "50 Hz grid, instead of cutting brake applications (decode.segment: whole; f_brake optional)")
     d.set_defaults(func=_cmd_decode)
 
     r = sub.add_parser("report", help="braking report of one log",
                        description="Decode one log and print, per brake application to standstill: braking "
                                    "distance, deviation, lock-up per wheel, stopping efficiency (with --mu or a run "
-                                   "sheet); --plot writes the paper-style speed curves.")
+                                   "sheet); --plot writes the paper-style speed curves. Needs v and f_brake; a "
+                                   "metric or trace whose channel the car does not log (yaw_rate, steer, wheel "
+                                   "speeds, pressures) is left out and named.")
     r.add_argument("log", help="a CAN log")
     _decode_options(r)
     r.add_argument("--mu", type=float, help="peak friction of the surface, for stopping efficiency")
-    r.add_argument("--steering-ratio", type=float, help="N_s (default: the test car's)")
-    r.add_argument("--wheelbase", type=float, help="m (default: the test car's)")
+    r.add_argument("--steering-ratio", type=float, help="N_s (default: the signal map's vehicle_params, else the "
+                   "test car's)")
+    r.add_argument("--wheelbase", type=float, help="m (default: the signal map's vehicle_params, else the test car's)")
     r.add_argument("--plot", type=Path, help="PNG path (one per stop: NAME_<i>.png when several)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=_cmd_report)
@@ -407,9 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "Faults: kind[:start[:end[:MSG+MSG]]] with kind drop, checksum, nan, silence, "
                         "controller_dead (e.g. --fault drop:0.5:inf:WHEEL_SPEED_FRONT).")
     si.add_argument("--bundle", required=True)
-    si.add_argument("--scenario", default="high_adhesion_straight", choices=sorted(CATALOGUE))
+    si.add_argument("--scenario", default="high_adhesion_straight", choices=sorted(SCENARIO_NAMES))
     si.add_argument("--speed", type=float, default=40.0, help="km/h (default: %(default)s)")
-    si.add_argument("--track", default="test_track", choices=sorted(TRACKS))
+    si.add_argument("--track", default="test_track", choices=sorted(TRACK_NAMES))
     si.add_argument("--seed", type=int, default=0)
     si.add_argument("--fault", action="append", default=[], help="inject a fault (repeatable)")
     si.add_argument("--runtime", default="onnx", choices=["onnx", "torchscript"])
@@ -431,12 +458,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="one braking run in the simulator",
                        description="Simulate one emergency stop and print its braking metrics (distance, "
                                    "deviation, lock-up, stopping efficiency).")
-    s.add_argument("--scenario", required=True, choices=sorted(CATALOGUE), help="catalogue scenario")
+    s.add_argument("--scenario", required=True, choices=sorted(SCENARIO_NAMES), help="catalogue scenario")
     s.add_argument("--speed", type=float, default=None, help="braking speed km/h (default: the paper's OOD speed)")
-    s.add_argument("--controller", default="abs", choices=sorted(CONTROLLERS), help="(default: %(default)s)")
+    s.add_argument("--controller", default="abs", choices=sorted(CONTROLLER_NAMES), help="(default: %(default)s)")
     s.add_argument("--policy", type=Path, help="brake with this policy folder (policy.pt + config.json: data/policy, "
                    "or bench/sac_reference.py --out DIR's DIR/policy) instead of --controller")
-    s.add_argument("--track", default="test_track", choices=sorted(TRACKS), help="surfaces (default: %(default)s)")
+    s.add_argument("--track", default="test_track", choices=sorted(TRACK_NAMES), help="surfaces (default: %(default)s)")
     s.add_argument("--seed", type=int, default=0, help="sensor-noise and random-controller seed")
     s.add_argument("--log", type=Path, help="also write the run as a CAN log (.blf/.asc/.log/.trc/.csv)")
     s.add_argument("--signals", default="data/dbc/signals.yaml", help="signal map for --log")

@@ -9,15 +9,16 @@ from __future__ import annotations
 import copy
 import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from pipeline.canbus.decode import DecodeParams
 from pipeline.canbus.quality import QualityLimits
-from pipeline.sim.campaign import CampaignParams
-from pipeline.sim.controllers import CONTROLLERS
-from pipeline.sim.scenarios import CATALOGUE
+from pipeline.names import CONTROLLER_NAMES, SCENARIO_NAMES
+
+if TYPE_CHECKING:  # the simulator (numba) loads only for the stages that simulate
+    from pipeline.sim.campaign import CampaignParams
 
 PROFILES_DIR = "profiles"
 
@@ -75,6 +76,8 @@ class CollectConfig:
 
 def collect_config(params: dict) -> CollectConfig:
     """Validated ``collect`` section."""
+    from pipeline.sim.campaign import CampaignParams
+
     sec = dict(params.get("collect") or {})
     outer = {k: sec.pop(k) for k in ("log_format", "start_time", "noise_scale", "fault_drop",
                                      "fault_bad_checksum") if k in sec}
@@ -82,11 +85,12 @@ def collect_config(params: dict) -> CollectConfig:
         sec["name"] = sec.pop("campaign")
     camp = _build(CampaignParams, sec, "params collect")
     for c in camp.controllers:
-        if c not in CONTROLLERS:
-            raise ValueError(f"params collect.controllers: unknown controller {c!r}; known: {list(CONTROLLERS)}")
+        if c not in CONTROLLER_NAMES:
+            raise ValueError(f"params collect.controllers: unknown controller {c!r}; "
+                             f"known: {list(CONTROLLER_NAMES)}")
     for s in camp.scenarios:
-        if s not in CATALOGUE:
-            raise ValueError(f"params collect.scenarios: unknown scenario {s!r}; known: {list(CATALOGUE)}")
+        if s not in SCENARIO_NAMES:
+            raise ValueError(f"params collect.scenarios: unknown scenario {s!r}; known: {list(SCENARIO_NAMES)}")
     cfg = CollectConfig(camp, **outer)
     if cfg.log_format not in ("blf", "asc", "log", "trc", "csv"):
         raise ValueError(f"params collect.log_format: {cfg.log_format!r} is not a writable log format")

@@ -1,6 +1,12 @@
 """The data contract in code (``shared/design/data-contract.md``): names, units, orders, codes, reward.
 
 Every stage imports its vocabulary from here; nothing downstream of decode knows DBC signal names.
+
+Axes (ISO 8855, as the simulator writes them; the shared contract's table does not state them yet): x forward,
+y left, z up. ``ax < 0`` braking; ``ay``, ``yaw_rate`` and ``steer`` positive turning left; ``pitch_rate``
+positive nose going down, ``roll_rate`` positive right side going down. ``ax``/``ay`` are what a body-fixed
+accelerometer reads (gravity projected by pitch and roll included); ``az`` is gravity-compensated, about 0 m/s² at
+rest on level ground (a raw IMU reads +9.81: a signal map converts it with ``offset: -9.80665``).
 """
 
 from __future__ import annotations

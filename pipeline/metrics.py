@@ -5,20 +5,30 @@
   kinematic ``yaw_rate_exp`` of the steering; plus peak |yaw_rate − yaw_rate_exp| and lateral offset (m);
 - wheel lock-up: a wheel with ``eta > 0.9`` for longer than 0.1 s while ``v > 10 km/h``; total lock time (s);
 - stopping efficiency: ideal (friction-limit) distance / distance.
+
+A car that logs no yaw rate, steering or some wheel speed still gets the metrics its channels feed: the others
+are NaN (``lockup`` None), and :func:`not_computed` names them with the missing channels.
 """
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from pipeline.contract import KMH_PER_MS, expected_yaw_rate, slip_ratio
+from pipeline.contract import KMH_PER_MS, WHEEL_SPEED_CHANNELS, expected_yaw_rate, slip_ratio
 
 BRAKE_ONSET_N = 30.0  #: pedal force that marks brake onset (N)
 LOCK_SLIP = 0.9
 LOCK_MIN_S = 0.1
 LOCK_MIN_SPEED_KMH = 10.0
+_YAW_INPUTS = ("yaw_rate", "steer")
+METRIC_INPUTS: dict[str, tuple[str, ...]] = {
+    "deviation_deg": _YAW_INPUTS, "peak_yaw_error": _YAW_INPUTS, "lateral_offset_m": _YAW_INPUTS,
+    "lockup": WHEEL_SPEED_CHANNELS, "lock_time_s": WHEEL_SPEED_CHANNELS, "lock_time_per_wheel_s": WHEEL_SPEED_CHANNELS,
+}
+"""The optional input channels of each metric (``v`` and ``f_brake`` feed all of them)."""
 
 
 @dataclass(frozen=True)
@@ -32,9 +42,9 @@ class BrakingMetrics:
     deviation_deg: float
     peak_yaw_error: float  #: rad/s
     lateral_offset_m: float
-    lockup: bool
+    lockup: bool | None  #: None: no present wheel locked, but a wheel speed is missing
     lock_time_s: float  #: summed over wheels, counting only lock episodes longer than LOCK_MIN_S
-    lock_time_per_wheel_s: tuple[float, float, float, float]
+    lock_time_per_wheel_s: tuple[float, float, float, float]  #: NaN for a missing wheel
     stopping_efficiency: float  #: NaN when the ideal distance is unknown
 
     def as_dict(self) -> dict:
@@ -59,16 +69,20 @@ def lock_times(v_kmh: np.ndarray, w_kmh: np.ndarray, dt: float, v_eps_kmh: float
     return out
 
 
-def braking_metrics(t: np.ndarray, v_kmh: np.ndarray, yaw_rate: np.ndarray, steer: np.ndarray,
-                    f_brake: np.ndarray, w_kmh: np.ndarray, *, steering_ratio: float, wheelbase_m: float,
-                    ideal_distance_m: float = float("nan"), v_eps_kmh: float = 1.0) -> BrakingMetrics:
-    """Metrics of one stop from uniformly sampled channels (contract units; ``w_kmh`` has shape ``(T, 4)``)."""
+def braking_metrics(t: np.ndarray, v_kmh: np.ndarray, yaw_rate: np.ndarray | None, steer: np.ndarray | None,
+                    f_brake: np.ndarray, w_kmh: np.ndarray | None, *, steering_ratio: float, wheelbase_m: float,
+                    ideal_distance_m: float = float("nan"), v_eps_kmh: float = 1.0,
+                    on_n: float = BRAKE_ONSET_N) -> BrakingMetrics:
+    """Metrics of one stop from uniformly sampled channels (contract units: s, km/h, rad/s, rad, N).
+
+    ``w_kmh`` has shape ``(T, 4)`` (a column of NaN: that wheel is not logged); ``on_n`` (N) marks brake onset.
+    ``yaw_rate``/``steer`` None: deviation, peak yaw error and lateral offset are NaN; ``w_kmh`` None: lock-up.
+    """
     t = np.asarray(t, dtype=np.float64)
     dt = float(np.median(np.diff(t)))
-    braking = np.flatnonzero(np.asarray(f_brake) > BRAKE_ONSET_N)
+    braking = np.flatnonzero(np.asarray(f_brake) > on_n)
     if braking.size == 0:
-        raise ValueError("no brake application in this record (f_brake never exceeds "
-                         f"{BRAKE_ONSET_N} N)")
+        raise ValueError(f"no brake application in this record (f_brake never exceeds {on_n} N)")
     i0 = braking[0]
     below = np.flatnonzero(np.asarray(v_kmh[i0:]) < v_eps_kmh)
     stopped = below.size > 0
@@ -76,11 +90,16 @@ def braking_metrics(t: np.ndarray, v_kmh: np.ndarray, yaw_rate: np.ndarray, stee
     sl = slice(i0, i1 + 1)
     v_ms = np.asarray(v_kmh[sl], dtype=np.float64) / KMH_PER_MS
     distance = float(_cumtrapz(v_ms, dt)[-1])
-    yr_exp = expected_yaw_rate(v_kmh[sl], steer[sl], steering_ratio, wheelbase_m)
-    yaw_err = np.asarray(yaw_rate[sl]) - yr_exp
-    heading_err = _cumtrapz(yaw_err, dt)
+    if yaw_rate is None or steer is None:
+        yaw_err = heading_err = np.full(i1 + 1 - i0, np.nan)
+    else:
+        yaw_err = np.asarray(yaw_rate[sl]) - expected_yaw_rate(v_kmh[sl], steer[sl], steering_ratio, wheelbase_m)
+        heading_err = _cumtrapz(yaw_err, dt)
     lateral = float(_cumtrapz(v_ms * np.sin(heading_err), dt)[-1])
-    locks = lock_times(v_kmh[sl], w_kmh[sl], dt, v_eps_kmh)
+    w = np.full((i1 + 1 - i0, 4), np.nan) if w_kmh is None else np.asarray(w_kmh[sl], dtype=np.float64)
+    logged = ~np.isnan(w).all(axis=0)
+    locks = np.where(logged, lock_times(v_kmh[sl], w, dt, v_eps_kmh), np.nan)
+    locked = bool(np.nansum(locks) > 0)
     eff = ideal_distance_m / distance if distance > 0 else float("nan")
     return BrakingMetrics(
         stopped=bool(stopped),
@@ -90,8 +109,20 @@ def braking_metrics(t: np.ndarray, v_kmh: np.ndarray, yaw_rate: np.ndarray, stee
         deviation_deg=float(np.degrees(abs(heading_err[-1]))),
         peak_yaw_error=float(np.abs(yaw_err).max()),
         lateral_offset_m=lateral,
-        lockup=bool(locks.sum() > 0),
+        lockup=True if locked else (False if logged.all() else None),
         lock_time_s=float(locks.sum()),
         lock_time_per_wheel_s=tuple(float(x) for x in locks),
         stopping_efficiency=float(eff),
     )
+
+
+def not_computed(m: BrakingMetrics, channels: Collection[str]) -> dict[str, str]:
+    """The metrics of ``m`` left undefined (NaN, None) for lack of an input channel, each with what is missing
+    (``{"deviation_deg": "no yaw_rate"}``); ``channels``: the channels the record has."""
+    out = {}
+    for name, needs in METRIC_INPUTS.items():
+        missing = [c for c in needs if c not in channels]
+        val = np.asarray(getattr(m, name), dtype=np.float64)  # None -> NaN
+        if missing and np.isnan(val).any():
+            out[name] = "no " + ", ".join(missing)
+    return out

@@ -20,22 +20,29 @@ def braking_figure(t: np.ndarray, ch: dict[str, np.ndarray], title: str, path: s
                    u: np.ndarray | None = None, t_u: np.ndarray | None = None) -> Path:
     """PNG: vehicle speed (dashed) and wheel speeds (solid), slips, wheel pressures, valve codes.
 
-    ``ch`` maps contract channel names to arrays over ``t`` (s); ``u (T50, 4)`` valve codes at times ``t_u``.
+    ``ch`` maps contract channel names to arrays over ``t`` (s): ``v`` (km/h), any of ``w_*`` (km/h) and ``p_*``
+    (MPa); a trace the log lacks is left out and its panel says so. ``u (T50, 4)`` valve codes at times ``t_u``.
     """
     rows = 4 if u is not None else 3
     fig, ax = plt.subplots(rows, 1, figsize=(9, 2.3 * rows), sharex=True)
+    wheels = [w for w in WHEELS if f"w_{w}" in ch]
     ax[0].plot(t, ch["v"], "k--", lw=1.5, label="v")
-    for w in WHEELS:
+    for w in wheels:
         ax[0].plot(t, ch[f"w_{w}"], color=WHEEL_COLOURS[w], lw=1, label=f"w_{w}")
     ax[0].set_ylabel("speed (km/h)")
     ax[0].legend(ncol=5, fontsize=8)
-    eta = np.clip(slip_ratio(ch["v"], np.stack([ch[f"w_{w}"] for w in WHEELS], axis=1)), 0, 1)
-    for j, w in enumerate(WHEELS):
-        ax[1].plot(t, eta[:, j], color=WHEEL_COLOURS[w], lw=1)
+    _absent(ax[0], [f"w_{w}" for w in WHEELS if w not in wheels])
+    if wheels:
+        eta = np.clip(slip_ratio(ch["v"], np.stack([ch[f"w_{w}"] for w in wheels], axis=1)), 0, 1)
+        for j, w in enumerate(wheels):
+            ax[1].plot(t, eta[:, j], color=WHEEL_COLOURS[w], lw=1)
+    _absent(ax[1], [] if wheels else ["wheel speeds"])
     ax[1].axhspan(0.1, 0.2, color="0.9", zorder=0)
     ax[1].set_ylabel("slip")
     for w in WHEELS:
-        ax[2].plot(t, ch[f"p_{w}"], color=WHEEL_COLOURS[w], lw=1)
+        if f"p_{w}" in ch:
+            ax[2].plot(t, ch[f"p_{w}"], color=WHEEL_COLOURS[w], lw=1)
+    _absent(ax[2], [f"p_{w}" for w in WHEELS if f"p_{w}" not in ch])
     ax[2].set_ylabel("pressure (MPa)")
     if u is not None:
         for j, w in enumerate(WHEELS):
@@ -45,6 +52,13 @@ def braking_figure(t: np.ndarray, ch: dict[str, np.ndarray], title: str, path: s
     ax[-1].set_xlabel("t (s)")
     fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def _absent(ax, names: list[str]) -> None:
+    """Say on the panel which traces the log lacks."""
+    if names:
+        ax.text(0.5, 0.5, f"not in this log: {', '.join(names)}", transform=ax.transAxes, ha="center",
+                va="center", fontsize=9, color="0.4")
 
 
 def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:

@@ -12,6 +12,9 @@ SHARED = ROOT.parent / "shared"
 FIXTURES = SHARED / "fixtures"
 DBC = ROOT / "data" / "dbc" / "reinvbc_testcar.dbc"
 SIGNALS = ROOT / "data" / "dbc" / "signals.yaml"
+PROJECT_FIXTURES = ROOT / "tests" / "fixtures"  #: the project's own fixtures (tests/fixtures/dbc/README.md)
+TOYOTA_DBC = PROJECT_FIXTURES / "dbc" / "toyota_nodsu_pt_generated.dbc"  #: a production Toyota DBC (opendbc, MIT)
+TOYOTA_SIGNALS = PROJECT_FIXTURES / "dbc" / "toyota_signals.yaml"  #: its signal map
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("DO_NOT_TRACK", "1")
@@ -39,6 +42,16 @@ def testcar():
     from pipeline.canbus.signalmap import load_signal_map
 
     smap = load_signal_map(SIGNALS)
+    return load_dbc(smap.dbc_path), smap
+
+
+@pytest.fixture(scope="session")
+def toyota():
+    """The production Toyota DBC and its signal map (``tests/fixtures/dbc``), loaded once."""
+    from pipeline.canbus.dbc import load_dbc
+    from pipeline.canbus.signalmap import load_signal_map
+
+    smap = load_signal_map(TOYOTA_SIGNALS)
     return load_dbc(smap.dbc_path), smap
 
 

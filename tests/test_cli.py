@@ -124,3 +124,92 @@ def test_readme_blocks_are_refreshed_from_the_files_they_name(tmp_path):
     assert main(["readme", "--readme", str(readme), "--root", str(tmp_path)]) == 2
     readme.write_text("no blocks\n")
     assert main(["readme", "--readme", str(readme), "--root", str(tmp_path)]) == 2
+
+
+HEAVY = ("torch", "mlflow", "numba", "matplotlib", "pandas")
+
+
+def _imported(code: str) -> list[str]:
+    """The heavy packages in ``sys.modules`` after running ``code`` in a fresh interpreter."""
+    probe = f"import sys\n{code}\nprint(','.join(m for m in {HEAVY!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, cwd=ROOT)
+    return [m for m in out.stdout.strip().split(",") if m]
+
+
+def test_the_parser_imports_no_heavy_package():
+    """``reinvbc --help`` and ``reinvbc <cmd> --help`` build the parser only: no torch, MLflow, numba,
+    matplotlib or pandas (the start-up itself is measured by ``bench/startup.py``, not timed here)."""
+    assert _imported("import pipeline.cli; pipeline.cli.build_parser()") == []
+
+
+def test_decode_and_report_import_mlflow_only_to_track_and_matplotlib_only_to_plot():
+    # pandas they use: the dataset's manifest, and python-can's MF4 reader (asammdf) on ``import can``
+    assert set(_imported("import pipeline.stages.decode, pipeline.canbus.report, pipeline.config, "
+                              "pipeline.sim.params")) <= {"pandas"}
+
+
+VW_SPEEDS_AND_BRAKE = {
+    "vehicle": "vw_mqb_minimal",
+    "vehicle_params": {"steering_ratio": 15.0, "wheelbase_m": 2.63},
+    "channels": {
+        "v": {"message": "ESP_21", "signal": "ESP_v_Signal", "unit": "km/h"},
+        **{f"w_{w}": {"message": "ESP_19", "signal": f"ESP_{s}_Radgeschw_02", "unit": "km/h"}
+           for w, s in (("fl", "VL"), ("fr", "VR"), ("rl", "HL"), ("rr", "HR"))},
+        # a brake switch for f_brake: the driver-braking bit as 0 or 500 N
+        "f_brake": {"message": "ESP_05", "signal": "ESP_Fahrer_bremst", "unit": "as_is", "factor": 500.0},
+    },
+}
+
+
+def test_report_of_a_car_with_only_speeds_and_a_brake_switch(tmp_path, capsys, fixtures_dir):
+    """A car that logs v, the four wheel speeds and a brake switch (real VW MQB DBC) gets its report and its plot:
+    the deviation and the pressure traces are left out and named; the map's vehicle_params are used."""
+    import yaml
+
+    smap = tmp_path / "vw_signals.yaml"
+    smap.write_text(yaml.safe_dump({"dbc": str(fixtures_dir / "dbc" / "vw_mqb.dbc"), **VW_SPEEDS_AND_BRAKE}))
+    log, png = tmp_path / "vw.blf", tmp_path / "vw.png"
+    assert main(["simulate", "--scenario", "high_adhesion_straight", "--speed", "40", "--controller", "abs",
+                 "--log", str(log), "--signals", str(smap)]) == 0
+    capsys.readouterr()
+    assert main(["report", str(log), "--signals", str(smap), "--plot", str(png)]) == 0
+    text = capsys.readouterr().out
+    assert "not in the signal map: yaw_rate, steer, p_fl, p_fr, p_rl, p_rr" in text
+    assert "deviation n/a" in text and "lock-up no" in text
+    assert "not computed: deviation_deg, peak_yaw_error, lateral_offset_m (no yaw_rate, steer)" in text
+    assert "plot drawn without p_fl, p_fr, p_rl, p_rr (not in this log)" in text
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert main(["report", str(log), "--signals", str(smap), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    (stop,) = rep["applications"]
+    assert stop["stopped"] and stop["lockup"] is False and 5 < stop["distance_m"] < 12
+    assert set(stop["not_computed"]) == {"deviation_deg", "peak_yaw_error", "lateral_offset_m"}
+    assert rep["vehicle_params"] == {"steering_ratio": 15.0, "wheelbase_m": 2.63, "assumed": [],
+                                     "source": {"steering_ratio": "signal map", "wheelbase_m": "signal map"}}
+
+
+def test_report_names_a_bad_vehicle_params_entry(tmp_path, capsys, fixtures_dir):
+    import yaml
+
+    smap = tmp_path / "vw_signals.yaml"
+    smap.write_text(yaml.safe_dump({"dbc": str(fixtures_dir / "dbc" / "vw_mqb.dbc"), **VW_SPEEDS_AND_BRAKE,
+                                    "vehicle_params": {"wheelbase": 2.6}}))
+    assert main(["report", str(tmp_path / "none.blf"), "--signals", str(smap)]) == 2
+    err = capsys.readouterr().err
+    assert "vehicle_params: expected a mapping with steering_ratio, wheelbase_m" in err and len(err.splitlines()) == 1
+
+
+def test_report_says_why_a_log_has_no_stop_and_reports_stops_whatever_decode_segment_says(tmp_path, capsys):
+    log, png = tmp_path / "stop.blf", tmp_path / "stop.png"
+    assert main(["simulate", "--scenario", "high_adhesion_straight", "--speed", "30", "--log", str(log)]) == 0
+    high, whole = tmp_path / "high.yaml", tmp_path / "whole.yaml"
+    high.write_text("decode:\n  brake_on_n: 1900.0\n")
+    whole.write_text("decode:\n  segment: whole\n")
+    capsys.readouterr()
+    assert main(["report", str(log), "--params", str(high), "--plot", str(png)]) == 0
+    text = capsys.readouterr().out
+    assert "no stop in this log: " in text and "brake_on_n=1900" in text and "no plot written" in text
+    assert not png.exists()
+    assert main(["report", str(log), "--params", str(whole), "--json"]) == 0
+    (stop,) = json.loads(capsys.readouterr().out)["applications"]
+    assert stop["stopped"] and stop["not_computed"] == {}

@@ -1,7 +1,11 @@
 # Signal map: DBC signals -> canonical channels of the data contract (shared/design/data-contract.md).
-# A different car needs a new DBC and a new map like this one; nothing downstream knows DBC names.
-# Per channel: message, signal, the signal's unit (converted to the channel's unit), optional factor/offset
-# applied after the unit conversion, and optional sign taken from another signal of the same message.
+# A different car needs a new DBC and a new map like this one; nothing downstream knows DBC names
+# (another car's: tests/fixtures/dbc/toyota_signals.yaml). Syntax: pipeline/canbus/signalmap.py.
+# Per channel: message, signal (or signals: [coarse, fine], summed), the signal's unit (converted to the
+# channel's unit), optional factor/offset applied after the unit conversion, invert: true for a sensor axis
+# pointing the other way, and optional sign taken from another signal of the same message.
+# Axes: x forward, y left, z up; az is gravity-compensated (about 0 at rest): a raw IMU needs offset: -9.80665.
+# dbc: is resolved relative to THIS FILE's folder (data/dbc/), not the working directory; --dbc replaces it.
 dbc: reinvbc_testcar.dbc
 vehicle: wey_vv5
 channels:
@@ -28,6 +32,8 @@ channels:
   u_rl:       {message: HCU_VALVE_CMD,     signal: ValveCmd_RL,   unit: code}
   u_rr:       {message: HCU_VALVE_CMD,     signal: ValveCmd_RR,   unit: code}
 # Safety messages: rolling counter and checksum signals, checked by the decoder's quality gate.
+# Algorithms: crc8_j1850 (data ID = the ID's low byte), crc8_autosar (+ data_id), sum8, toyota_sum8,
+# honda_nibble, xor8 (pipeline/canbus/e2e.py).
 integrity:
   WHEEL_SPEED_FRONT: {counter: WhlSpdF_Counter,  checksum: WhlSpdF_Checksum,  algorithm: crc8_j1850}
   WHEEL_SPEED_REAR:  {counter: WhlSpdR_Counter,  checksum: WhlSpdR_Checksum,  algorithm: crc8_j1850}

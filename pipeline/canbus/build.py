@@ -19,7 +19,7 @@ from pipeline.canbus.corpus import deterministic_split, run_sheet_of
 from pipeline.canbus.dbc import file_sha256, load_dbc
 from pipeline.canbus.decode import DecodeParams, decode_log, episode_meta
 from pipeline.canbus.quality import ACCEPTED, QUARANTINED, WARNINGS
-from pipeline.canbus.signalmap import load_signal_map
+from pipeline.canbus.signalmap import SEGMENTATION_CHANNELS, load_signal_map
 from pipeline.dataset import EPISODES_DIR, MANIFEST, dataset_digest, write_episode, write_manifest
 from pipeline.fileio import atomic_dir, write_json, write_text
 
@@ -40,17 +40,18 @@ class BuildResult:
 
 
 @functools.lru_cache(maxsize=4)
-def decode_context(dbc: str | None, signals: str):
-    """The DBC, the validated signal map and both files' SHA-256 (cached per process)."""
+def decode_context(dbc: str | None, signals: str, require: tuple[str, ...] = SEGMENTATION_CHANNELS):
+    """The DBC, the signal map validated (with the channels ``require`` mapped) and both files' SHA-256 (cached
+    per process)."""
     smap = load_signal_map(signals)
     db = load_dbc(dbc or smap.dbc_path)
-    smap.validate(db)
+    smap.validate(db, require)
     return db, smap, file_sha256(dbc or smap.dbc_path), file_sha256(signals)
 
 
 def _decode_one(log: Path, out: Path, dbc: str | None, signals: str, prm: DecodeParams, val_share: float,
                 root: Path | None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    db, smap, dbc_sha, map_sha = decode_context(dbc, signals)
+    db, smap, dbc_sha, map_sha = decode_context(dbc, signals, prm.required_channels)
     res = decode_log(log, db, smap, prm)
     report = res.report.as_dict()
     report["path"] = _rel(log, root)
@@ -60,17 +61,19 @@ def _decode_one(log: Path, out: Path, dbc: str | None, signals: str, prm: Decode
     sheet = run_sheet_of(log) or {}
     campaign = sheet.get("campaign", log.parent.name)
     rows = []
-    for j, (_, df) in enumerate(res.episodes):
-        eid = f"{campaign}.{log.name.split('.')[0]}.{j}"
+    for j, (a, df) in enumerate(res.episodes):
+        eid = f"{campaign}.{log.name.split('.')[0]}.{'s' if a.kind == 'segment' else ''}{j}"
         meta = episode_meta(res, j)
         row = {
             "episode_id": eid, "source_file": _rel(log, root), "source_sha256": sha,
             "vehicle": sheet.get("vehicle", smap.vehicle), "scenario": sheet.get("scenario", "unknown"),
-            "surface": sheet.get("surface", "unknown"), "v0_kmh": float(df["v"][round(meta["onset_s"] / 0.02)]),
+            "surface": sheet.get("surface", "unknown"),
+            "v0_kmh": float(df["v"][a.onset - a.start]) if "v" in df else float("nan"),
             "controller": sheet.get("controller", "unknown"), "seed": int(sheet.get("seed", -1)),
             "split": sheet.get("split") or deterministic_split(sha, j, val_share), "campaign": campaign,
             "n_samples": meta["n_samples"], "quality_flags": ";".join(report["warnings"]),
-            "path": f"{EPISODES_DIR}/{eid}.parquet", "t0_epoch": meta["t0_epoch"], "onset_s": meta["onset_s"],
+            "path": f"{EPISODES_DIR}/{eid}.parquet", "kind": meta["kind"], "t0_log_s": meta["t0_log_s"],
+            "t0_epoch": meta["t0_epoch"], "t0_source": meta["t0_source"], "onset_s": meta["onset_s"],
             "stop_s": meta["stop_s"], "dbc_sha256": dbc_sha, "signal_map_sha256": map_sha,
         }
         row["file_sha256"] = write_episode(out / row["path"], df, {"episode": row, "grid_dt_s": 0.02,
@@ -94,7 +97,7 @@ def build_dataset(logs: list[Path], out: str | Path, signals: str | Path, dbc: s
     if not logs:
         raise ValueError("no CAN logs to decode")
     prm = prm or DecodeParams()
-    decode_context(str(dbc) if dbc else None, str(signals))  # validate the DBC and map before starting workers
+    decode_context(str(dbc) if dbc else None, str(signals), prm.required_channels)  # validate before the workers
     with atomic_dir(out) as tmp:
         (tmp / EPISODES_DIR).mkdir()
         job = functools.partial(_decode_one, out=tmp, dbc=str(dbc) if dbc else None, signals=str(signals),
@@ -135,7 +138,8 @@ def quality_markdown(result: BuildResult) -> str:
              f"with warnings, {c['quarantined']} quarantined; {c['episodes']} episodes from {c['frames']} frames.\n",
              "| log | status | frames | episodes | reasons / warnings |", "|---|---|---|---|---|"]
     for r in result.reports:
-        notes = "; ".join(r["reasons"] + r["warnings"]).replace("|", "/") or "-"
+        why = [f"no episode: {r['no_episode']}"] if r.get("no_episode") else []
+        notes = "; ".join(r["reasons"] + why + r["warnings"]).replace("|", "/") or "-"
         lines.append(f"| {r['path']} | {r['status']} | {r['counts'].get('frames', 0)} | "
                      f"{r['counts'].get('episodes', 0)} | {notes} |")
     return "\n".join(lines) + "\n"

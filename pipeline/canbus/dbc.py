@@ -6,7 +6,8 @@ import hashlib
 from pathlib import Path
 
 import cantools
-from cantools.database.can import Database, Message
+import numpy as np
+from cantools.database.can import Database, Message, Signal
 
 
 def load_dbc(path: str | Path) -> Database:
@@ -36,3 +37,18 @@ def cycle_time_s(message: Message, default_s: float | None = None) -> float:
     if default_s is None:
         raise ValueError(f"message {message.name} has no GenMsgCycleTime in the DBC")
     return default_s
+
+
+def physical_range(signal: Signal) -> tuple[float, float]:
+    """The range an ECU saturates a signal's physical value to: the DBC's ``[min|max]``, or the range the field
+    can represent where the DBC gives none or one the field cannot hold (some production DBCs write raw counts
+    there, e.g. Toyota's KINEMATICS ``[0|65535]`` on 10-bit fields)."""
+    if signal.is_float:
+        return (signal.minimum if signal.minimum is not None else -np.inf,
+                signal.maximum if signal.maximum is not None else np.inf)
+    n = signal.length
+    raw = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if signal.is_signed else (0, (1 << n) - 1)
+    lo, hi = sorted(r * signal.scale + signal.offset for r in raw)
+    if signal.minimum is None or signal.maximum is None or signal.minimum < lo - 1e-9 or signal.maximum > hi + 1e-9:
+        return lo, hi
+    return signal.minimum, signal.maximum

@@ -14,28 +14,44 @@ from typing import Any
 import numpy as np
 from cantools.database.can import Database, Message
 
-from pipeline.canbus.dbc import cycle_time_s
-from pipeline.canbus.e2e import checksum_byte, crc8_j1850_rows
+from pipeline.canbus.axes import az_convention_note
+from pipeline.canbus.clock import log_clock
+from pipeline.canbus.cut import cut_episodes
+from pipeline.canbus.e2e import Protection, counter_jumps
+from pipeline.canbus.period import message_period
 from pipeline.canbus.quality import Finding, QualityLimits, QualityReport
 from pipeline.canbus.reader import EXT_FLAG, read_frames
-from pipeline.canbus.resample import GRID_DT, Application, brake_applications, grid, hold
-from pipeline.canbus.signalmap import SignalMap
+from pipeline.canbus.resample import GRID_DT, Application, grid, hold
+from pipeline.canbus.signalmap import SEGMENTATION_CHANNELS, SignalMap
 from pipeline.canbus.vdecode import MessageDecoder
 from pipeline.contract import ACTION_CHANNELS, OBS_CHANNELS, PHYSICAL_RANGE
 
 BUS_SILENCE_S = 1.0  #: the whole bus quiet this long is a logger pause (noted; held values expire anyway)
+SEGMENT_MODES = ("applications", "whole")
 
 
 @dataclass(frozen=True)
 class DecodeParams:
-    """Segmentation and gate settings of the decode stage."""
+    """Segmentation and gate settings of the decode stage (``segment``: ``applications`` cuts brake
+    applications to standstill, ``whole`` the log as gap-free segments of at least ``min_segment_s``)."""
 
     pre_roll_s: float = 0.5
     post_roll_s: float = 0.2
     brake_on_n: float = 30.0
     brake_off_n: float = 15.0
     v_eps_kmh: float = 1.0
+    segment: str = "applications"
+    min_segment_s: float = 1.0
     limits: QualityLimits = field(default_factory=QualityLimits)
+
+    def __post_init__(self) -> None:
+        if self.segment not in SEGMENT_MODES:
+            raise ValueError(f"decode.segment must be one of {', '.join(SEGMENT_MODES)}, not {self.segment!r}")
+
+    @property
+    def required_channels(self) -> tuple[str, ...]:
+        """Channels the signal map must provide: v and f_brake to find brake applications; none for ``whole``."""
+        return SEGMENTATION_CHANNELS if self.segment == "applications" else ()
 
 
 @dataclass
@@ -45,7 +61,9 @@ class LogResult:
 
     report: QualityReport
     episodes: list[tuple[Application, dict[str, np.ndarray]]] = field(default_factory=list)
-    t0: float = 0.0  #: absolute time of grid index 0 (s)
+    t0_log_s: float = 0.0  #: grid index 0 on the log's own clock (s)
+    epoch_of_zero: float | None = None  #: epoch (s) of log time 0; None when the logger wrote no absolute time
+    t0_source: str = ""  #: where ``epoch_of_zero`` came from, or why there is none (``pipeline.canbus.clock``)
     partial_applications: int = 0
     dropped: list[str] = field(default_factory=list)
 
@@ -79,6 +97,7 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
     if len(frames.t) == 0:
         rep.fatal.append(rep.fatal.pop() if rep.fatal else "no data frames in the log")
         return res
+    res.epoch_of_zero, res.t0_source = log_clock(path, float(frames.t.min()))
 
     t = frames.t
     back = np.diff(t)
@@ -107,7 +126,6 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
         msg = db.get_message_by_name(name)
         rows = rows_of.get(_key(msg), np.array([], dtype=np.int64))
         rows = rows[np.argsort(t[rows], kind="stable")]
-        period = cycle_time_s(msg, default_s=0.01)
         good = frames.length[rows] == msg.length
         rep.add(Finding("length mismatch", name, int((~good).sum()), len(rows), *_first(~good, rows, t)),
                 lim.max_dlc_error_rate)
@@ -116,32 +134,28 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
             continue
         data = frames.data[rows, : msg.length]
         channel_srcs = [s for s in smap.channels.values() if s.message == name]
-        wanted = [s.signal for s in channel_srcs] + [s.sign_signal for s in channel_srcs if s.sign_signal]
-        integ = smap.integrity.get(name)
-        if integ:
-            wanted += [x for x in (integ.counter, integ.checksum) if x]
+        wanted = [n for s in channel_srcs for n in s.signals] + [s.sign_signal for s in channel_srcs if s.sign_signal]
         dec = MessageDecoder(msg, wanted).decode(data)
-        ok = np.ones(len(rows), dtype=bool)
+        integ = smap.integrity.get(name)
+        prot = Protection(msg, integ) if integ else None
+        ok = prot.verify(data) if prot else np.ones(len(rows), dtype=bool)
         if integ and integ.checksum:
-            ci = checksum_byte(msg.get_signal_by_name(integ.checksum))
-            covered = np.concatenate([np.delete(data, ci, axis=1),
-                                      np.full((len(rows), 1), msg.frame_id & 0xFF, dtype=np.uint8)], axis=1)
-            ok = crc8_j1850_rows(covered) == data[:, ci]
             rep.add(Finding("checksum errors", name, int((~ok).sum()), len(rows), *_first(~ok, rows, t)),
                     lim.max_checksum_error_rate)
         if integ and integ.counter:
-            ctr = dec[integ.counter][ok]
-            bad = np.zeros(len(ctr), dtype=bool)
-            bad[1:] = (np.diff(ctr) % 16) != 1
-            rep.add(Finding("counter errors", name, int(bad.sum()), max(len(ctr) - 1, 1),
+            bad = counter_jumps(prot.counters(data[ok]), prot.modulo)
+            rep.add(Finding("counter errors", name, int(bad.sum()), max(len(bad) - 1, 1),
                             *_first(bad, rows[ok], t)), lim.max_counter_error_rate)
         ts = t[rows][ok]
+        per = message_period(msg, t[rows], smap.periods_ms.get(name), BUS_SILENCE_S)
+        period, rep.periods[name] = per.seconds, per.as_dict()
+        rep.notes += [x for x in (per.note(name),) if x]
         gaps = np.diff(ts) > lim.max_gap_periods * period + 1e-6
         rep.add(Finding(f"gaps > {lim.max_gap_periods} periods", name, int(gaps.sum()), max(len(ts) - 1, 1),
                         *_first(np.concatenate([[False], gaps]), rows[ok], t)), None)
         for src in channel_srcs:
             sign = dec[src.sign_signal][ok] if src.sign_signal else None
-            vals = src.to_channel(dec[src.signal][ok], sign)
+            vals = src.to_channel(sum(dec[n][ok] for n in src.signals), sign)
             lo, hi = PHYSICAL_RANGE[src.channel]
             bad = ~np.isfinite(vals) | (vals < lo) | (vals > hi)
             rep.add(Finding("implausible values", src.channel, int(bad.sum()), len(vals),
@@ -152,6 +166,8 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
     for c in missing:
         src = smap.channels[c]
         rep.fatal.append(f"required channel {c} missing (no valid {src.message}.{src.signal})")
+    if not smap.channels:
+        rep.fatal.append("the signal map maps no channel")
     if rep.fatal:
         return res
 
@@ -162,7 +178,7 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
     anchor = (ctrl_ts[0][0] - 0.001) if ctrl_ts else t_first
     anchor -= GRID_DT * np.floor((anchor - t_first) / GRID_DT)
     g = grid(anchor, t_last)
-    res.t0 = float(anchor)
+    res.t0_log_s = float(anchor)
     cols: dict[str, np.ndarray] = {}
     for c in [*OBS_CHANNELS, *ACTION_CHANNELS]:
         if c not in samples:
@@ -171,22 +187,11 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
         max_age = lim.max_gap_periods * period
         cols[c] = hold(ts, vals, g + GRID_DT, max_age, before=True) if c in ACTION_CHANNELS \
             else hold(ts, vals, g, max_age)
-    apps, res.partial_applications = brake_applications(
-        cols["f_brake"], cols["v"], on_n=prm.brake_on_n, off_n=prm.brake_off_n, v_eps_kmh=prm.v_eps_kmh,
-        pre_roll=round(prm.pre_roll_s / GRID_DT), post_roll=round(prm.post_roll_s / GRID_DT))
-    rep.counts["brake_applications"] = len(apps) + res.partial_applications
-    for a in apps:
-        sl = slice(a.start, a.end)
-        nan_cols = [c for c in cols if np.isnan(cols[c][sl]).any()]
-        if nan_cols:
-            first = min(int(np.flatnonzero(np.isnan(cols[c][sl]))[0]) for c in nan_cols)
-            res.dropped.append(f"application at t={g[a.onset] - g[0]:.2f} s: gap in {', '.join(nan_cols)} at "
-                               f"t={g[a.start + first] - g[0]:.2f} s")
-            continue
-        table = {"t": np.arange(a.end - a.start) * GRID_DT}
-        table |= {c: cols[c][sl].astype(np.float32) for c in OBS_CHANNELS if c in cols}
-        table |= {c: cols[c][sl].astype(np.int8) for c in ACTION_CHANNELS if c in cols}
-        res.episodes.append((a, table))
+    rep.notes += [x for x in (az_convention_note(cols, prm.v_eps_kmh),) if x]
+    cut = cut_episodes(cols, prm)
+    res.episodes, res.partial_applications, res.dropped = cut.episodes, cut.partial, cut.dropped
+    rep.counts["segments" if prm.segment == "whole" else "brake_applications"] = cut.found + cut.partial
+    rep.no_episode = cut.no_episode
     if res.partial_applications:
         rep.notes.append(f"{res.partial_applications} brake application(s) did not reach standstill")
     rep.notes += res.dropped
@@ -195,7 +200,12 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
 
 
 def episode_meta(res: LogResult, j: int) -> dict[str, Any]:
-    """Grid facts of episode ``j``: absolute start time, onset offset, length."""
+    """Grid facts of episode ``j``: its kind, start time on the log's clock (``t0_log_s``, s) and as epoch
+    seconds (``t0_epoch``, NaN when the log has no absolute time; ``t0_source`` says which), onset and stop
+    offsets (s), length."""
     a, cols = res.episodes[j]
-    return {"t0_epoch": res.t0 + a.start * GRID_DT, "onset_s": (a.onset - a.start) * GRID_DT,
-            "stop_s": (a.stop - a.start) * GRID_DT, "n_samples": len(cols["t"])}
+    t0 = res.t0_log_s + a.start * GRID_DT
+    epoch = float("nan") if res.epoch_of_zero is None else res.epoch_of_zero + t0
+    return {"kind": a.kind, "t0_log_s": t0, "t0_epoch": epoch, "t0_source": res.t0_source,
+            "onset_s": (a.onset - a.start) * GRID_DT, "stop_s": (a.stop - a.start) * GRID_DT,
+            "n_samples": len(cols["t"])}

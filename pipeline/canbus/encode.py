@@ -15,8 +15,8 @@ import can
 import numpy as np
 from cantools.database.can import Database, Message
 
-from pipeline.canbus.dbc import cycle_time_s
-from pipeline.canbus.e2e import checksum_byte, protect
+from pipeline.canbus.dbc import cycle_time_s, physical_range
+from pipeline.canbus.e2e import Protection
 from pipeline.canbus.signalmap import SignalMap
 from pipeline.contract import ACTION_CHANNELS, OBS_CHANNELS
 
@@ -53,10 +53,8 @@ def _clip(message: Message, values: dict[str, float]) -> dict[str, float]:
         if sig.multiplexer_ids is not None and not any(mux.get(sig.multiplexer_signal) == i
                                                        for i in sig.multiplexer_ids):
             continue
-        x = values[sig.name]
-        lo = sig.minimum if sig.minimum is not None else -np.inf
-        hi = sig.maximum if sig.maximum is not None else np.inf
-        out[sig.name] = float(min(max(x, lo), hi))
+        lo, hi = physical_range(sig)
+        out[sig.name] = float(min(max(values[sig.name], lo), hi))
     return out
 
 
@@ -74,7 +72,10 @@ class MessagePlan:
         self.phase = _phase(self.msg, self.period)
         self.sources = [src for ch, src in smap.channels.items() if src.message == name
                         and ch in (*OBS_CHANNELS, *ACTION_CHANNELS)]
+        self.steps = {src.channel: tuple(float(self.msg.get_signal_by_name(n).scale) for n in src.signals)
+                      for src in self.sources}
         self.integrity = smap.integrity.get(name)
+        self.protection = Protection(self.msg, self.integrity) if self.integrity else None
 
     def times(self, duration: float) -> np.ndarray:
         """Send times (s from the run's start) up to ``duration``."""
@@ -89,24 +90,21 @@ class MessagePlan:
             x = float(command[ACTION_CHANNELS.index(src.channel)]) if src.channel in ACTION_CHANNELS \
                 else float(frame[OBS_CHANNELS.index(src.channel)])
             y, sign = src.from_channel(x)
-            values[src.signal] = y
+            values |= dict(zip(src.signals, src.split(y, self.steps[src.channel]), strict=True))
             if src.sign_signal:
                 values[src.sign_signal] = sign
         _fill_status(self.name, values, frame, command, extras or {}, n)
         integ = self.integrity
         if integ and integ.counter:
-            values[integ.counter] = n % 16
+            values[integ.counter] = n % self.protection.modulo
         if integ and integ.checksum:
             values[integ.checksum] = 0
         data = bytearray(self.msg.encode(_clip(self.msg, values), strict=False, padding=True))
-        if integ and integ.checksum:
-            protect(self.msg, integ.checksum, data)
-        return data
+        return self.protection.protect(data) if self.protection else data
 
     def corrupt(self, data: bytearray) -> bytearray:
-        """``data`` with its checksum byte flipped (a bus fault)."""
-        data[checksum_byte(self.msg.get_signal_by_name(self.integrity.checksum))] ^= 0x5A
-        return data
+        """``data`` with its checksum field flipped (a bus fault)."""
+        return self.protection.corrupt(data)
 
 
 def message_plans(db: Database, smap: SignalMap) -> list[MessagePlan]:

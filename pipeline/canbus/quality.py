@@ -55,6 +55,8 @@ class QualityReport:
     fatal: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
+    periods: dict[str, dict[str, Any]] = field(default_factory=dict)  #: message -> ``Period.as_dict()``
+    no_episode: str | None = None  #: why a usable log gave no episode
 
     def add(self, f: Finding, limit: float | None) -> None:
         if f.count == 0:
@@ -72,4 +74,5 @@ class QualityReport:
 
     def as_dict(self) -> dict[str, Any]:
         return {"file": self.file, "status": self.status, "reasons": list(self.fatal),
-                "warnings": [f.text() for f in self.findings] + list(self.notes), "counts": dict(self.counts)}
+                "warnings": [f.text() for f in self.findings] + list(self.notes), "counts": dict(self.counts),
+                "no_episode": self.no_episode, "periods": dict(self.periods)}

@@ -1,47 +1,107 @@
-"""Braking report for one log: per brake application the contract's metrics, and a figure."""
+"""Braking report for one log: per brake application the contract's metrics, and a figure.
+
+A car that logs fewer channels than the test car (no yaw rate, steering or wheel pressures) still gets its
+report: the metrics a missing channel feeds are NaN and named (``not_computed``), the figure leaves absent traces
+out and says so. The steering ratio and wheelbase (for the expected yaw rate) come from the caller, else from the
+signal map's ``vehicle_params: {steering_ratio, wheelbase_m}``, else the test car's.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from pipeline.canbus.corpus import run_sheet_of
 from pipeline.canbus.decode import DecodeParams, decode_log
-from pipeline.contract import KMH_PER_MS, WHEELS, G
-from pipeline.metrics import braking_metrics
-from pipeline.plots import braking_figure
+from pipeline.canbus.resample import GRID_DT
+from pipeline.canbus.signalmap import SignalMap
+from pipeline.contract import ACTION_CHANNELS, KMH_PER_MS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, G
+from pipeline.metrics import braking_metrics, not_computed
+
+REPORT_CHANNELS = ("v", "f_brake", *WHEEL_SPEED_CHANNELS, "yaw_rate", "steer", *PRESSURE_CHANNELS)
+"""What the report reads; ``v`` and ``f_brake`` are required (they find the brake applications)."""
+FIGURE_TRACES = (*WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS)
+GEOMETRY = ("steering_ratio", "wheelbase_m")  #: N_s (-) and L (m)
 
 
-def braking_report(log: str | Path, db, smap, steering_ratio: float, wheelbase_m: float,
-                   mu_peak: float | None = None, plot: str | Path | None = None,
+def map_vehicle_params(smap: SignalMap) -> dict[str, float]:
+    """The signal map's optional ``vehicle_params`` (``steering_ratio``, ``wheelbase_m`` in m), validated."""
+    doc = yaml.safe_load(smap.source.read_text()) if smap.source and smap.source.is_file() else None
+    vp = (doc or {}).get("vehicle_params") or {}
+    where = f"{smap.source}: vehicle_params"
+    if not isinstance(vp, dict) or set(vp) - set(GEOMETRY):
+        raise ValueError(f"{where}: expected a mapping with {', '.join(GEOMETRY)}; got {vp!r}")
+    bad = [k for k, x in vp.items() if isinstance(x, bool) or not isinstance(x, int | float) or x <= 0]
+    if bad:
+        raise ValueError(f"{where}: {', '.join(bad)} must be a positive number")
+    return {k: float(x) for k, x in vp.items()}
+
+
+def car_geometry(smap: SignalMap, steering_ratio: float | None = None,
+                 wheelbase_m: float | None = None) -> dict[str, Any]:
+    """Steering ratio and wheelbase (m) with where each came from: the arguments, the map, the test car.
+
+    ``assumed``: the values taken from the test car for a map of another vehicle (worth a note to the user).
+    """
+    from pipeline.sim.params import VehicleParams  # numba-free
+
+    car, mapped = VehicleParams(), map_vehicle_params(smap)
+    given = {"steering_ratio": steering_ratio, "wheelbase_m": wheelbase_m}
+    out: dict[str, Any] = {"source": {}, "assumed": []}
+    for k in GEOMETRY:
+        if given[k]:
+            out[k], out["source"][k] = float(given[k]), "command line"
+        elif k in mapped:
+            out[k], out["source"][k] = mapped[k], "signal map"
+        else:
+            out[k], out["source"][k] = float(getattr(car, k)), f"test car ({car.name})"
+            if smap.vehicle != car.name:
+                out["assumed"].append(k)
+    return out
+
+
+def braking_report(log: str | Path, db, smap: SignalMap, steering_ratio: float | None = None,
+                   wheelbase_m: float | None = None, mu_peak: float | None = None, plot: str | Path | None = None,
                    prm: DecodeParams | None = None) -> dict[str, Any]:
     """Quality verdict and per-application metrics of ``log``; optionally a PNG per application.
 
     Stopping efficiency needs the surface's friction limit: ``mu_peak``, or the run sheet's ideal distance.
+    ``missing_channels``: what the map does not provide; per application ``not_computed`` (metric -> reason) and,
+    with a plot, ``plot_left_out`` (the absent traces). Without any stop, ``quality.no_episode`` says why.
     """
     log = Path(log)
+    prm = dataclasses.replace(prm or DecodeParams(), segment="applications")  # stops, whatever decode.segment says
+    geo = car_geometry(smap, steering_ratio, wheelbase_m)
     res = decode_log(log, db, smap, prm)
     sheet = run_sheet_of(log) or {}
-    out: dict[str, Any] = {"log": str(log), "quality": res.report.as_dict(), "applications": []}
+    out: dict[str, Any] = {"log": str(log), "quality": res.report.as_dict(), "vehicle_params": geo,
+                           "missing_channels": [c for c in REPORT_CHANNELS if c not in smap.channels],
+                           "applications": []}
     for j, (a, df) in enumerate(res.episodes):
-        w = np.stack([df[f"w_{x}"] for x in WHEELS], axis=1)
+        w = np.stack([df.get(c, np.full(len(df["t"]), np.nan)) for c in WHEEL_SPEED_CHANNELS], axis=1)
         v0 = float(df["v"][a.onset - a.start])
         if mu_peak:
             ideal = (v0 / KMH_PER_MS) ** 2 / (2 * mu_peak * G)
         else:
             ideal = float(sheet.get("ideal_distance_m", np.nan)) if j == 0 else float("nan")
-        m = braking_metrics(df["t"], df["v"], df["yaw_rate"], df["steer"], df["f_brake"], w,
-                            steering_ratio=steering_ratio,
-                            wheelbase_m=wheelbase_m, ideal_distance_m=ideal)
-        entry = {"index": j, "t_onset_s": round(a.onset * 0.02, 3), **m.as_dict()}
+        m = braking_metrics(df["t"], df["v"], df.get("yaw_rate"), df.get("steer"), df["f_brake"], w,
+                            steering_ratio=geo["steering_ratio"], wheelbase_m=geo["wheelbase_m"],
+                            ideal_distance_m=ideal, v_eps_kmh=prm.v_eps_kmh, on_n=prm.brake_on_n)
+        entry = {"index": j, "t_onset_s": round(a.onset * GRID_DT, 3), **m.as_dict(),
+                 "not_computed": not_computed(m, df)}
         if plot:
+            from pipeline.plots import braking_figure  # matplotlib loads only for a figure
+
             p = Path(plot)
             path = p if len(res.episodes) == 1 else p.with_name(f"{p.stem}_{j}{p.suffix}")
-            u = np.stack([df[f"u_{x}"] for x in WHEELS], axis=1) if "u_fl" in df else None
+            u = np.stack([df[c] for c in ACTION_CHANNELS], axis=1) if ACTION_CHANNELS[0] in df else None
             braking_figure(df["t"], df, f"{log.name} #{j}", path, u, df["t"] if u is not None else None)
             entry["plot"] = str(path)
+            entry["plot_left_out"] = [c for c in FIGURE_TRACES if c not in df]
         out["applications"].append(entry)
     out["partial_applications"] = res.partial_applications
     return out

@@ -1,4 +1,4 @@
-"""Causal resampling onto the 50 Hz grid, and segmentation into brake applications.
+"""Causal resampling onto the 50 Hz grid, and segmentation into brake applications or gap-free segments.
 
 Policy (the controller sees only the past):
 
@@ -42,12 +42,16 @@ def hold(ts: np.ndarray, values: np.ndarray, at: np.ndarray, max_age: float, bef
 
 @dataclass(frozen=True)
 class Application:
-    """One brake application on the grid (indices): episode rows are ``start:end``."""
+    """One episode on the grid (indices): rows ``start:end``, with ``start <= onset <= stop < end``.
+
+    ``kind`` ``application``: a brake application (onset: brake on, stop: standstill); ``segment``: a gap-free
+    stretch of a whole log (onset = start, stop = end - 1)."""
 
     start: int
     onset: int
     stop: int
     end: int
+    kind: str = "application"
 
 
 def brake_applications(f_brake: np.ndarray, v: np.ndarray, *, on_n: float = 30.0, off_n: float = 15.0,
@@ -57,7 +61,9 @@ def brake_applications(f_brake: np.ndarray, v: np.ndarray, *, on_n: float = 30.0
     ``post_roll`` after the stop; returns them and the number of applications that did not reach standstill.
 
     Onset: ``f_brake`` rises above ``on_n`` (N); release: it falls below ``off_n``; stop: the first sample after
-    onset with ``v < v_eps_kmh`` while still braking.
+    onset with ``v < v_eps_kmh`` (km/h) while still braking. The next onset is searched after the episode's end
+    and after the release of any press that began inside it, so episodes never overlap and ``start <= onset``
+    (a flickering brake switch). A press that begins at standstill is no application (neither kept nor partial).
     """
     fb = np.nan_to_num(f_brake, nan=0.0)
     apps, partial = [], 0
@@ -70,13 +76,37 @@ def brake_applications(f_brake: np.ndarray, v: np.ndarray, *, on_n: float = 30.0
         off = np.flatnonzero(fb[onset:] < off_n)
         release = onset + int(off[0]) if off.size else n
         still = np.flatnonzero(np.nan_to_num(v[onset:release], nan=np.inf) < v_eps_kmh)
+        if still.size and still[0] == 0:  # pressed while standing (a re-press, creeping): no braking run
+            k = release + 1
+            continue
         if still.size:
             stop = onset + int(still[0])
             start = max(onset - pre_roll, prev_end)
             end = min(stop + post_roll + 1, n)
             apps.append(Application(start, onset, stop, end))
             prev_end = end
+            k = _past_represses(fb, release + 1, end, on_n, off_n)
         else:
             partial += 1
-        k = release + 1
+            k = release + 1
     return apps, partial
+
+
+def _past_represses(fb: np.ndarray, k: int, end: int, on_n: float, off_n: float) -> int:
+    """Where to search for the next onset after an application released at ``k - 1`` and cut up to ``end``:
+    presses that begin inside the episode (a flickering switch) belong to it, up to their own release."""
+    while k < end:
+        on = np.flatnonzero(fb[k:end] > on_n)
+        if not on.size:
+            break
+        off = np.flatnonzero(fb[k + int(on[0]):] < off_n)
+        k = k + int(on[0]) + int(off[0]) + 1 if off.size else len(fb)
+    return max(k, end)
+
+
+def segments(valid: np.ndarray, min_len: int) -> list[Application]:
+    """Maximal runs of ``valid`` grid steps (every channel fresh) at least ``min_len`` steps long, as
+    ``kind="segment"`` episodes."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], valid.astype(np.int8), [0]])))
+    return [Application(int(a), int(a), int(b) - 1, int(b), "segment")
+            for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= max(min_len, 1)]

@@ -11,7 +11,7 @@ import can
 import numpy as np
 from cantools.database.can import Database
 
-from pipeline.canbus.e2e import checksum_byte, frame_checksum
+from pipeline.canbus.e2e import Protection
 from pipeline.canbus.encode import MessagePlan
 from pipeline.canbus.signalmap import SignalMap
 from pipeline.contract import ACTION_CHANNELS, PHYSICAL_RANGE
@@ -25,9 +25,8 @@ MAX_COUNTER_STEP = 3  #: a rolling counter may skip up to 2 lost frames; a repea
 @dataclass
 class _Source:
     message: object
-    channels: list[tuple]  #: (index, signal, scale, offset, sign signal, sign value meaning negative, lo, hi)
-    counter: str | None
-    checksum: str | None
+    channels: list[tuple]  #: (index, signals summed, scale, offset, sign signal, sign value meaning negative, lo, hi)
+    protection: Protection | None
     extra: list[str] = field(default_factory=list)  #: raw signals kept by name
 
 
@@ -50,10 +49,9 @@ class LiveDecoder:
             src = smap.channels[ch]
             msg = db.get_message_by_name(src.message)
             integ = smap.integrity.get(src.message)
-            entry = self._by_id.setdefault(msg.frame_id, _Source(msg, [], integ.counter if integ else None,
-                                                                 integ.checksum if integ else None))
+            entry = self._by_id.setdefault(msg.frame_id, _Source(msg, [], Protection(msg, integ) if integ else None))
             lo, hi = PHYSICAL_RANGE[ch]
-            entry.channels.append((i, src.signal, src.scale, src.offset, src.sign_signal, src.sign_negative_when,
+            entry.channels.append((i, src.signals, src.scale, src.offset, src.sign_signal, src.sign_negative_when,
                                    lo, hi))
         for name in extra:
             for entry in self._by_id.values():
@@ -69,20 +67,20 @@ class LiveDecoder:
         if len(data) != msg.length:
             self.faults.append(f"{msg.name}: length {len(data)} != {msg.length}")
             return False
-        if src.checksum and data[checksum_byte(msg.get_signal_by_name(src.checksum))] != \
-                frame_checksum(msg, src.checksum, data):
+        prot = src.protection
+        if prot and prot.integ.checksum and not prot.frame_ok(data):
             self.faults.append(f"{msg.name}: checksum")
             return False
         decoded = msg.decode(data, decode_choices=False)
-        if src.counter:
-            ctr = int(decoded[src.counter])
+        if prot and prot.integ.counter:
+            ctr = int(decoded[prot.integ.counter])
             last = self._last_counter.get(fid)
             self._last_counter[fid] = ctr
-            if last is not None and not 1 <= (ctr - last) % 16 <= MAX_COUNTER_STEP:
+            if last is not None and not 1 <= (ctr - last) % prot.modulo <= MAX_COUNTER_STEP:
                 self.faults.append(f"{msg.name}: counter {last} -> {ctr}")
                 return False
-        for i, signal, scale, offset, sign_signal, negative_when, lo, hi in src.channels:  # ChannelSource.to_channel
-            v = decoded[signal] * scale
+        for i, signals, scale, offset, sign_signal, negative_when, lo, hi in src.channels:  # ChannelSource.to_channel
+            v = sum(decoded[s] for s in signals) * scale
             if sign_signal and decoded[sign_signal] == negative_when:
                 v = -v
             v += offset

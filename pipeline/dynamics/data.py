@@ -28,6 +28,9 @@ class EpisodeSet:
 def load_split(root: str | Path, split: str) -> EpisodeSet:
     """All episodes of ``split`` in the decoded dataset at ``root``; clear errors when channels are missing."""
     man = read_manifest(root)
+    if "kind" in man and (man["kind"] == "segment").any():
+        raise ValueError(f"the dataset at {root} holds whole-log segments (decode.segment: whole, for checking "
+                         "logs): the dynamics model learns from brake applications; decode without --whole-log")
     man = man[man["split"] == split]
     if not len(man):
         raise ValueError(f"the dataset at {root} has no {split!r} episodes")

@@ -8,9 +8,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import mlflow
-
-from pipeline import tracking
 from pipeline.canbus.build import BuildResult, build_dataset
 from pipeline.canbus.corpus import find_logs
 from pipeline.config import DecodeConfig
@@ -40,7 +37,11 @@ def run(inputs: list[str | Path], cfg: DecodeConfig, out: str | Path, metrics_pa
     counts = result.counts()
     if metrics_path:
         write_json(metrics_path, counts)
-    if track:
+    if track:  # MLflow (~1.5 s to import) loads only when the run is tracked
+        import mlflow
+
+        from pipeline import tracking
+
         with tracking.stage_run("decode", params_logged or {"decode": cfg.as_params()},
                                 tags={"dataset_digest": result.digest}):
             mlflow.log_metrics({f"quality.{k}": v for k, v in counts.items()})

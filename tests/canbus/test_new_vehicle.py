@@ -1,5 +1,8 @@
 """A different car needs only a DBC and a signal map: the real VW MQB DBC mapped onto the canonical channels."""
 
+import copy
+import re
+
 import numpy as np
 import pytest
 import yaml
@@ -14,6 +17,7 @@ from pipeline.contract import OBS_CHANNELS
 from pipeline.sim.controllers import make_controller
 from pipeline.sim.runner import run_episodes
 from pipeline.sim.scenarios import make_episode
+from tests.canbus.mqb_vectors import MQB_DATA_IDS
 
 VW_MAP = {
     "vehicle": "vw_mqb",
@@ -33,6 +37,9 @@ VW_MAP = {
         # the MQB bus carries no pedal force: a proxy from the driver-braking bit (0 or 500 N)
         "f_brake": {"message": "ESP_05", "signal": "ESP_Fahrer_bremst", "unit": "as_is", "factor": 500.0},
     },
+    # the MQB's real end-to-end protection (AUTOSAR E2E profile 2; data IDs as on the car: tests/canbus/mqb_vectors.py)
+    "integrity": {name: {"counter": "COUNTER", "checksum": "CHECKSUM", "algorithm": "crc8_autosar",
+                         "data_id": MQB_DATA_IDS[name]} for name in ("ESP_21", "ESP_05", "LWI_01")},
 }
 # Resolution of each mapped signal in channel units (DBC factor x unit conversion).
 RES = {"v": 0.01, "w_fl": 0.0075, "ax": 0.03125, "ay": 0.01 * 9.80665, "yaw_rate": 0.01 * np.pi / 180,
@@ -114,3 +121,22 @@ def test_vw_log_decodes_into_an_episode_of_the_mapped_channels(vw, vw_map, curve
     assert float(df["v"][a.onset - a.start]) == pytest.approx(truth.v0_kmh, abs=1.0)
     assert df["yaw_rate"][: a.onset - a.start].mean() == pytest.approx(35 / 3.6 / 40, rel=0.1)
     assert df["steer"][0] > 0.3  # left curve: positive steering-wheel angle through the sign bit
+
+
+def test_vw_frames_carry_the_real_mqb_checksums_which_the_j1850_scheme_rejects(vw, vw_map, curve_run, tmp_path):
+    tr = curve_run
+    msgs = encode_run(vw, vw_map, tr.frames[0], tr.commands[0], int(tr.n_frames[0]), start_time=1.6e9)
+    path = write_log(tmp_path / "vw.blf", msgs)
+    rep = decode_log(path, vw, vw_map).report.as_dict()
+    assert not any("checksum" in x or "counter" in x for x in rep["warnings"] + rep["reasons"]), rep
+    doc = copy.deepcopy({**VW_MAP, "dbc": str(vw_map.dbc_path)})
+    for entry in doc["integrity"].values():  # the project's old, only scheme
+        entry["algorithm"] = "crc8_j1850"
+        del entry["data_id"]
+    (tmp_path / "j1850.yaml").write_text(yaml.safe_dump(doc))
+    rep = decode_log(path, vw, load_signal_map(tmp_path / "j1850.yaml")).report.as_dict()
+    assert rep["status"] == "quarantined"
+    for name, fid in (("ESP_21", 0xFD), ("ESP_05", 0x106), ("LWI_01", 0x86)):  # all but chance 1/256 matches
+        n = sum(m.arbitration_id == fid for m in msgs)
+        bad, = (int(re.search(r": (\d+)/", x).group(1)) for x in rep["reasons"] if f"checksum errors in {name}:" in x)
+        assert bad > 0.95 * n, (name, bad, n)

@@ -182,12 +182,14 @@ def test_implausible_values(runs, testcar, tmp_path, n_bad, status):
     msgs = _msgs(runs, testcar)
     idx = [i for i, m in enumerate(msgs) if m.arbitration_id == 0x140][5: 5 + n_bad]  # BRAKE_PRESSURE
     msg = db.get_message_by_frame_id(0x140)
-    from pipeline.canbus.e2e import protect
+    from pipeline.canbus.e2e import Protection
+
+    prot = Protection(msg, testcar[1].integrity["BRAKE_PRESSURE"])
 
     for i in idx:
         vals = db.decode_message(0x140, msgs[i].data, decode_choices=False)
         vals["WhlPress_FL"] = 40.0  # 40 MPa: beyond any brake system
-        data = protect(msg, "WhlPress_Checksum", bytearray(msg.encode(vals)))
+        data = prot.protect(bytearray(msg.encode(vals)))
         msgs[i] = can.Message(timestamp=msgs[i].timestamp, arbitration_id=0x140, is_extended_id=False, data=data,
                               channel=0)
     rep = _decode(tmp_path, testcar, msgs).report.as_dict()

@@ -1,8 +1,10 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipeline.canbus.corpus import deterministic_split
-from pipeline.canbus.resample import brake_applications, grid, hold
+from pipeline.canbus.resample import brake_applications, grid, hold, segments
 
 
 def test_hold_never_looks_into_the_future_and_expires():
@@ -37,6 +39,49 @@ def test_brake_applications_find_each_stop_with_pre_and_post_roll():
     apps, partial = brake_applications(f, v, pre_roll=25, post_roll=10)
     assert partial == 1
     assert [(a.start, a.onset, a.stop, a.end) for a in apps] == [(25, 50, 120, 131), (295, 320, 357, 368)]
+
+
+def test_a_brake_switch_pressed_again_inside_the_post_roll_stays_in_its_episode():
+    # on, standstill, off, on again 2 samples later (a flickering switch): the re-press used to open a second
+    # "application" starting after its own onset (start 14 > onset 6) -> negative onset offset, IndexError
+    f = np.array([500.0] * 4 + [0.0] * 2 + [500.0] * 14)
+    v = np.array([20.0, 10.0, 5.0] + [0.0] * 17)
+    apps, partial = brake_applications(f, v, pre_roll=25, post_roll=10)
+    assert partial == 0
+    assert [(a.start, a.onset, a.stop, a.end) for a in apps] == [(0, 0, 3, 14)]
+
+
+# A brake signal: runs of a pedal force (a switch's 0/500 N, any force, NaN for a stale sample), and a speed:
+# runs of driving, creeping and standstill (and stale samples).
+_runs = st.lists(st.tuples(st.sampled_from([0.0, 500.0, 20.0, np.nan]) | st.floats(0, 1000), st.integers(1, 30)),
+                 min_size=1, max_size=30)
+_speeds = st.lists(st.tuples(st.sampled_from([0.0, 0.5, 3.0, 40.0, np.nan]), st.integers(1, 30)), min_size=1,
+                   max_size=30)
+
+
+def _expand(runs: list[tuple[float, int]], n: int) -> np.ndarray:
+    x = np.concatenate([np.full(k, val) for val, k in runs])
+    return np.resize(x, n)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_runs, _speeds, st.integers(1, 400), st.integers(0, 40), st.integers(0, 40))
+def test_cutting_never_crashes_and_never_overlaps(f_runs, v_runs, n, pre_roll, post_roll):
+    f, v = _expand(f_runs, n), _expand(v_runs, n)
+    apps, partial = brake_applications(f, v, pre_roll=pre_roll, post_roll=post_roll)
+    assert partial >= 0
+    for a in apps:
+        assert 0 <= a.start <= a.onset <= a.stop < a.end <= n, a
+        assert a.onset - a.start <= pre_roll and a.end - a.stop - 1 <= post_roll
+        assert f[a.onset] > 30.0 and v[a.stop] < 1.0 and not v[a.onset] < 1.0  # pressed moving, braked to a stop
+    assert all(b.start >= a.end for a, b in zip(apps, apps[1:], strict=False))
+
+
+def test_segments_are_the_fresh_runs_long_enough():
+    valid = np.array([1, 1, 1, 0, 1, 1, 1, 1, 0, 0, 1], dtype=bool)
+    got = [(a.start, a.onset, a.stop, a.end, a.kind) for a in segments(valid, 3)]
+    assert got == [(0, 0, 2, 3, "segment"), (4, 4, 7, 8, "segment")]
+    assert segments(np.zeros(5, bool), 1) == [] and len(segments(np.ones(5, bool), 0)) == 1
 
 
 def test_split_without_run_sheet_is_deterministic_and_near_its_share():

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pipeline.canbus.e2e import frame_checksum
+from pipeline.canbus.e2e import Protection
 from pipeline.canbus.encode import BusFaults, encode_run
 from pipeline.canbus.logs import log_format, read_log, write_log
 from pipeline.contract import ACTION_CHANNELS, OBS_CHANNELS
@@ -54,7 +54,7 @@ def test_log_round_trip_equals_the_simulated_values_within_quantisation(trace, t
             checked.add(src.channel)
         it = smap.integrity.get(msg.name)
         if it:
-            assert dec[it.checksum] == frame_checksum(msg, it.checksum, bytes(m.data))
+            assert Protection(msg, it).frame_ok(bytes(m.data))
     assert checked == set(smap.channels)
 
 
@@ -87,8 +87,7 @@ def test_bus_faults_drop_frames_and_break_checksums(trace, testcar):
         it = smap.integrity.get(msg.name)
         if it:
             protected += 1
-            bad += db.decode_message(m.arbitration_id, m.data)[it.checksum] != frame_checksum(msg, it.checksum,
-                                                                                                bytes(m.data))
+            bad += not Protection(msg, it).frame_ok(bytes(m.data))
     assert 0.02 < bad / protected < 0.09
     assert _encode(trace, testcar, BusFaults(drop=0.05, seed=1))[100].timestamp == \
         _encode(trace, testcar, BusFaults(drop=0.05, seed=1))[100].timestamp  # faults are seeded

@@ -1,0 +1,64 @@
+"""A message's send period, and where it came from: the signal map, the DBC, or the log itself.
+
+Order: a ``messages: {NAME: {period_ms: ...}}`` override in the signal map (``map``); the DBC's
+``GenMsgCycleTime`` (``dbc``); the robust median of the message's inter-arrival times in this log (``log``);
+otherwise ``DEFAULT_PERIOD_S`` (``default``). Real production DBCs often carry no cycle times, and a wrong
+period turns ordinary frames into gaps (the gap check and the hold expiry are both counted in periods).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from cantools.database.can import Message
+
+DEFAULT_PERIOD_S = 0.01  #: period assumed when neither map, DBC nor log tells (s)
+MIN_INTERVALS = 9  #: inter-arrival times (10 frames) needed to take the period from the log
+MISMATCH = 0.5  #: relative difference between the stated period and the log's median that is warned about
+
+
+@dataclass(frozen=True)
+class Period:
+    """One message's period (s), its source (``map | dbc | log | default``) and the log's median (s)."""
+
+    seconds: float
+    source: str
+    log_median_s: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """For ``quality.json``: milliseconds, rounded to the microsecond."""
+        med = None if self.log_median_s is None else round(self.log_median_s * 1e3, 3)
+        return {"period_ms": round(self.seconds * 1e3, 3), "source": self.source, "log_median_ms": med}
+
+    def note(self, name: str) -> str | None:
+        """A warning when the period was assumed, or when the stated one disagrees with the log."""
+        if self.source == "default":
+            return (f"{name}: no period in the DBC or the map and too few frames to measure one: assumed "
+                    f"{self.seconds * 1e3:.0f} ms")
+        med = self.log_median_s
+        if med is not None and abs(med / self.seconds - 1.0) > MISMATCH:
+            return (f"{name}: {self.source} period {self.seconds * 1e3:.1f} ms, but frames arrive every "
+                    f"{med * 1e3:.1f} ms (median); set messages: {{{name}: {{period_ms: ...}}}} in the map")
+        return None
+
+
+def log_median_period(ts: np.ndarray, max_interval_s: float) -> float | None:
+    """Median inter-arrival time (s) of ascending timestamps ``ts`` (s), ignoring repeats and pauses longer than
+    ``max_interval_s``; ``None`` with fewer than ``MIN_INTERVALS`` intervals."""
+    d = np.diff(np.asarray(ts, dtype=np.float64))
+    d = d[(d > 0) & (d <= max_interval_s)]
+    return float(np.median(d)) if d.size >= MIN_INTERVALS else None
+
+
+def message_period(msg: Message, ts: np.ndarray, override_ms: float | None, max_interval_s: float) -> Period:
+    """The period of ``msg`` given its frames' times ``ts`` (s, ascending) and the map's override (ms)."""
+    med = log_median_period(ts, max_interval_s)
+    if override_ms:
+        return Period(override_ms / 1e3, "map", med)
+    if msg.cycle_time:
+        return Period(msg.cycle_time / 1e3, "dbc", med)
+    if med is not None:
+        return Period(med, "log", med)
+    return Period(DEFAULT_PERIOD_S, "default", med)
