@@ -278,7 +278,8 @@ def _cmd_simulate(a: argparse.Namespace) -> int:
 def _cmd_params(a: argparse.Namespace) -> int:
     import yaml
 
-    from pipeline.config import apply_profile, load_params
+    from pipeline.config import load_params
+    from pipeline.profiles import apply_profile
 
     merged = apply_profile(load_params(a.base), a.profile)
     text = f"# params.yaml for profile {a.profile!r} (written by `reinvbc params`)\n" + yaml.safe_dump(

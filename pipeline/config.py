@@ -1,12 +1,11 @@
 """``params.yaml`` → typed, validated configuration per stage. Library modules never read the file.
 
-``params.yaml`` is grouped by stage (DVC tracks each stage's keys). Profiles (``profiles/*.yaml``) are overlays
-of the keys they change; ``reinvbc params --profile NAME`` writes the merged file.
+``params.yaml`` is grouped by stage (DVC tracks each stage's keys). Profiles (``profiles/*.yaml``), overlays of
+the keys they change, are applied by :mod:`pipeline.profiles`.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -20,8 +19,6 @@ from pipeline.names import CONTROLLER_NAMES, SCENARIO_NAMES
 if TYPE_CHECKING:  # the simulator (numba) loads only for the stages that simulate
     from pipeline.sim.campaign import CampaignParams
 
-PROFILES_DIR = "profiles"
-
 
 def load_params(path: str | Path = "params.yaml") -> dict[str, Any]:
     """The parsed parameter file, with a clear error when it is missing or not a mapping."""
@@ -32,25 +29,6 @@ def load_params(path: str | Path = "params.yaml") -> dict[str, Any]:
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: expected a mapping of stage sections")
     return doc
-
-
-def deep_merge(base: dict, overlay: dict) -> dict:
-    """``overlay`` merged into a copy of ``base`` (nested mappings merge, everything else replaces)."""
-    out = copy.deepcopy(base)
-    for key, val in overlay.items():
-        out[key] = deep_merge(out[key], val) if isinstance(val, dict) and isinstance(out.get(key), dict) else val
-    return out
-
-
-def apply_profile(params: dict, profile: str, root: str | Path = ".") -> dict:
-    """Parameters with a profile overlay applied (``default`` is the file as it is)."""
-    if profile == "default":
-        return params
-    path = Path(root) / PROFILES_DIR / f"{profile}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in (Path(root) / PROFILES_DIR).glob("*.yaml"))
-        raise FileNotFoundError(f"unknown profile {profile!r}; known: default, {', '.join(known)}")
-    return deep_merge(params, yaml.safe_load(path.read_text()) or {})
 
 
 def _build(cls: type, section: dict, where: str) -> Any:

@@ -1,9 +1,11 @@
 """Braking metrics of the data contract, on one run's time series (pure functions, any uniform sample rate).
 
-- braking distance (m): from brake onset (first sample with ``f_brake`` over a threshold) until ``v < v_eps``;
+- braking distance (m): from brake onset (the caller's onset index, else the first sample with ``f_brake`` over
+  a threshold) until ``v < v_eps``;
 - deviation (deg): |heading at stop − expected heading|, headings integrated from ``yaw_rate`` and from the
   kinematic ``yaw_rate_exp`` of the steering; plus peak |yaw_rate − yaw_rate_exp| and lateral offset (m);
-- wheel lock-up: a wheel with ``eta > 0.9`` for longer than 0.1 s while ``v > 10 km/h``; total lock time (s);
+- wheel lock-up: a wheel with ``eta > 0.9`` for longer than 0.1 s while ``v > 10 km/h``; total lock time (s) of
+  the logged wheels;
 - stopping efficiency: ideal (friction-limit) distance / distance.
 
 A car that logs no yaw rate, steering or some wheel speed still gets the metrics its channels feed: the others
@@ -43,7 +45,9 @@ class BrakingMetrics:
     peak_yaw_error: float  #: rad/s
     lateral_offset_m: float
     lockup: bool | None  #: None: no present wheel locked, but a wheel speed is missing
-    lock_time_s: float  #: summed over wheels, counting only lock episodes longer than LOCK_MIN_S
+    #: s, summed over the logged wheels (an unlogged wheel adds nothing; NaN when no wheel is logged), counting
+    #: only lock episodes longer than LOCK_MIN_S
+    lock_time_s: float
     lock_time_per_wheel_s: tuple[float, float, float, float]  #: NaN for a missing wheel
     stopping_efficiency: float  #: NaN when the ideal distance is unknown
 
@@ -72,18 +76,25 @@ def lock_times(v_kmh: np.ndarray, w_kmh: np.ndarray, dt: float, v_eps_kmh: float
 def braking_metrics(t: np.ndarray, v_kmh: np.ndarray, yaw_rate: np.ndarray | None, steer: np.ndarray | None,
                     f_brake: np.ndarray, w_kmh: np.ndarray | None, *, steering_ratio: float, wheelbase_m: float,
                     ideal_distance_m: float = float("nan"), v_eps_kmh: float = 1.0,
-                    on_n: float = BRAKE_ONSET_N) -> BrakingMetrics:
+                    on_n: float = BRAKE_ONSET_N, onset_index: int | None = None) -> BrakingMetrics:
     """Metrics of one stop from uniformly sampled channels (contract units: s, km/h, rad/s, rad, N).
 
-    ``w_kmh`` has shape ``(T, 4)`` (a column of NaN: that wheel is not logged); ``on_n`` (N) marks brake onset.
+    ``w_kmh`` has shape ``(T, 4)`` (a column of NaN: that wheel is not logged). Brake onset is the sample
+    ``onset_index`` when given (a decoded episode's own onset: its pre-roll may hold an earlier tap of the pedal
+    or a bouncing switch), else the first sample with ``f_brake`` above ``on_n`` (N).
     ``yaw_rate``/``steer`` None: deviation, peak yaw error and lateral offset are NaN; ``w_kmh`` None: lock-up.
     """
     t = np.asarray(t, dtype=np.float64)
     dt = float(np.median(np.diff(t)))
-    braking = np.flatnonzero(np.asarray(f_brake) > on_n)
-    if braking.size == 0:
-        raise ValueError(f"no brake application in this record (f_brake never exceeds {on_n} N)")
-    i0 = braking[0]
+    if onset_index is None:
+        braking = np.flatnonzero(np.asarray(f_brake) > on_n)
+        if braking.size == 0:
+            raise ValueError(f"no brake application in this record (f_brake never exceeds {on_n} N)")
+        i0 = int(braking[0])
+    elif 0 <= onset_index < len(t):
+        i0 = int(onset_index)
+    else:
+        raise ValueError(f"onset_index {onset_index} outside the record of {len(t)} samples")
     below = np.flatnonzero(np.asarray(v_kmh[i0:]) < v_eps_kmh)
     stopped = below.size > 0
     i1 = i0 + (below[0] if stopped else len(t) - 1 - i0)
@@ -110,7 +121,7 @@ def braking_metrics(t: np.ndarray, v_kmh: np.ndarray, yaw_rate: np.ndarray | Non
         peak_yaw_error=float(np.abs(yaw_err).max()),
         lateral_offset_m=lateral,
         lockup=True if locked else (False if logged.all() else None),
-        lock_time_s=float(locks.sum()),
+        lock_time_s=float(np.nansum(locks)) if logged.any() else float("nan"),
         lock_time_per_wheel_s=tuple(float(x) for x in locks),
         stopping_efficiency=float(eff),
     )

@@ -21,7 +21,8 @@ def braking_figure(t: np.ndarray, ch: dict[str, np.ndarray], title: str, path: s
     """PNG: vehicle speed (dashed) and wheel speeds (solid), slips, wheel pressures, valve codes.
 
     ``ch`` maps contract channel names to arrays over ``t`` (s): ``v`` (km/h), any of ``w_*`` (km/h) and ``p_*``
-    (MPa); a trace the log lacks is left out and its panel says so. ``u (T50, 4)`` valve codes at times ``t_u``.
+    (MPa); a trace the log lacks is left out and its panel says so. ``u (T50, 4)`` valve codes at times ``t_u``
+    (a column of NaN: that wheel's code is not logged).
     """
     rows = 4 if u is not None else 3
     fig, ax = plt.subplots(rows, 1, figsize=(9, 2.3 * rows), sharex=True)
@@ -47,6 +48,7 @@ def braking_figure(t: np.ndarray, ch: dict[str, np.ndarray], title: str, path: s
     if u is not None:
         for j, w in enumerate(WHEELS):
             ax[3].step(t_u, u[:, j] + 0.08 * (j - 1.5), where="post", color=WHEEL_COLOURS[w], lw=1)
+        _absent(ax[3], [f"u_{w}" for j, w in enumerate(WHEELS) if np.isnan(u[:, j]).all()])
         ax[3].set_yticks([0, 1, 2, 3], ["hold", "incr", "decr", "none"])
         ax[3].set_ylabel("valve")
     ax[-1].set_xlabel("t (s)")

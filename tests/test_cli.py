@@ -197,6 +197,13 @@ def test_report_names_a_bad_vehicle_params_entry(tmp_path, capsys, fixtures_dir)
     assert main(["report", str(tmp_path / "none.blf"), "--signals", str(smap)]) == 2
     err = capsys.readouterr().err
     assert "vehicle_params: expected a mapping with steering_ratio, wheelbase_m" in err and len(err.splitlines()) == 1
+    typo = {k: v for k, v in VW_SPEEDS_AND_BRAKE.items() if k != "vehicle_params"}
+    smap.write_text(yaml.safe_dump({"dbc": str(fixtures_dir / "dbc" / "vw_mqb.dbc"), **typo,
+                                    "vehicle_param": {"wheelbase_m": 2.6}}))  # no silent fall-back to the test car
+    assert main(["report", str(tmp_path / "none.blf"), "--signals", str(smap)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown top-level key(s) vehicle_param; known: dbc, vehicle, vehicle_params" in err
+    assert len(err.splitlines()) == 1
 
 
 def test_report_says_why_a_log_has_no_stop_and_reports_stops_whatever_decode_segment_says(tmp_path, capsys):

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-G = 9.80665  #: standard gravity (m/s^2)
+from pipeline.contract import G  # standard gravity (m/s^2)
+
 MIN_REST_SAMPLES = 10  #: grid samples at rest needed to judge az at rest; fewer: the whole log's median
 
 

@@ -132,14 +132,28 @@ def build_dataset(logs: list[Path], out: str | Path, signals: str | Path, dbc: s
 
 
 def quality_markdown(result: BuildResult) -> str:
-    """The quality report as a readable table."""
+    """The quality report as a readable table, then each log's message periods with their source
+    (``ESP_21 28.0 ms (log)``; a stated period with the log's median beside it)."""
     c = result.counts()
+    what = "segments" if any("segments" in r["counts"] for r in result.reports) else "episodes"
     lines = [f"# Decode quality report\n\n{c['logs']} logs: {c['accepted']} accepted, {c['warnings']} accepted "
-             f"with warnings, {c['quarantined']} quarantined; {c['episodes']} episodes from {c['frames']} frames.\n",
-             "| log | status | frames | episodes | reasons / warnings |", "|---|---|---|---|---|"]
+             f"with warnings, {c['quarantined']} quarantined; {c['episodes']} {what} from {c['frames']} frames.\n",
+             f"| log | status | frames | {what} | reasons / warnings |", "|---|---|---|---|---|"]
     for r in result.reports:
         why = [f"no episode: {r['no_episode']}"] if r.get("no_episode") else []
         notes = "; ".join(r["reasons"] + why + r["warnings"]).replace("|", "/") or "-"
         lines.append(f"| {r['path']} | {r['status']} | {r['counts'].get('frames', 0)} | "
                      f"{r['counts'].get('episodes', 0)} | {notes} |")
+    lines += ["", "## Message periods", "", "Per log, each message's period and where it came from (map, dbc, log or "
+              "default; the log's median beside a stated one).", ""]
+    for r in result.reports:
+        periods = [period_text(name, p) for name, p in r.get("periods", {}).items()]
+        lines.append(f"- {r['path']}: {', '.join(periods) or 'none measured'}")
     return "\n".join(lines) + "\n"
+
+
+def period_text(name: str, p: dict[str, Any]) -> str:
+    """``ESP_21 28.0 ms (log)``, ``ESP_19 20.0 ms (map; log median 28.1 ms)`` from a ``Period.as_dict()``."""
+    med = p.get("log_median_ms")
+    beside = f"; log median {med:.1f} ms" if p["source"] != "log" and med is not None else ""
+    return f"{name} {p['period_ms']:.1f} ms ({p['source']}{beside})"

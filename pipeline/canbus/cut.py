@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pipeline.canbus.resample import GRID_DT, Application, brake_applications, segments
+from pipeline.canbus.resample import GRID_DT, Application, Presses, brake_applications, segments
 from pipeline.contract import ACTION_CHANNELS, OBS_CHANNELS
 
 if TYPE_CHECKING:
@@ -31,6 +31,7 @@ class Cut:
     episodes: list[tuple[Application, dict[str, np.ndarray]]] = field(default_factory=list)
     found: int = 0  #: applications to standstill (or segments) found, kept or dropped
     partial: int = 0  #: brake applications that did not reach standstill
+    standing: int = 0  #: presses that began at standstill (no application)
     dropped: list[str] = field(default_factory=list)
     no_episode: str | None = None
 
@@ -39,13 +40,13 @@ def cut_episodes(cols: dict[str, np.ndarray], prm: DecodeParams) -> Cut:
     """Episodes of the grid columns ``cols`` (channel -> (N,) values, NaN where stale) under ``prm``."""
     if prm.segment == "whole":
         valid = np.logical_and.reduce([np.isfinite(x) for x in cols.values()])
-        apps, partial = segments(valid, round(prm.min_segment_s / GRID_DT)), 0
+        presses = Presses(segments(valid, round(prm.min_segment_s / GRID_DT)), [], 0)
     else:
-        apps, partial = brake_applications(
+        presses = brake_applications(
             cols["f_brake"], cols["v"], on_n=prm.brake_on_n, off_n=prm.brake_off_n, v_eps_kmh=prm.v_eps_kmh,
             pre_roll=round(prm.pre_roll_s / GRID_DT), post_roll=round(prm.post_roll_s / GRID_DT))
-    out = Cut(found=len(apps), partial=partial)
-    for a in apps:
+    out = Cut(found=len(presses.applications), partial=len(presses.partial), standing=presses.standing)
+    for a in presses.applications:
         sl = slice(a.start, a.end)
         nan_cols = [c for c in cols if np.isnan(cols[c][sl]).any()]
         if nan_cols:
@@ -58,24 +59,29 @@ def cut_episodes(cols: dict[str, np.ndarray], prm: DecodeParams) -> Cut:
         table |= {c: cols[c][sl].astype(np.int8) for c in ACTION_CHANNELS if c in cols}
         out.episodes.append((a, table))
     if not out.episodes:
-        out.no_episode = no_episode_reason(cols, prm, out.found, partial)
+        out.no_episode = no_episode_reason(cols, prm, presses)
     return out
 
 
-def no_episode_reason(cols: dict[str, np.ndarray], prm: DecodeParams, found: int, partial: int) -> str:
-    """One line: why the grid columns gave no episode, then each channel missing or stale on more than
-    ``STALE_SHARE`` of the grid."""
+def no_episode_reason(cols: dict[str, np.ndarray], prm: DecodeParams, presses: Presses) -> str:
+    """One line: why the grid columns gave no episode (``presses``: what the cutting found), then each channel
+    missing or stale on more than ``STALE_SHARE`` of the grid."""
     n = len(next(iter(cols.values()))) if cols else 0
+    found, partial, standing = len(presses.applications), presses.partial, presses.standing
     if prm.segment == "whole":
         why = f"no gap-free stretch of at least {prm.min_segment_s:g} s with every mapped channel fresh"
     elif found:
         why = f"all {found} brake application(s) to standstill dropped for gaps (see warnings)"
-    elif partial:
-        braking = np.nan_to_num(cols["f_brake"], nan=0.0) > prm.brake_off_n
-        v = cols["v"][braking]
-        lowest = f"{np.nanmin(v):.1f} km/h" if np.isfinite(v).any() else "unknown: v stale"
-        why = (f"{partial} brake application(s), none reached standstill (v < v_eps_kmh={prm.v_eps_kmh:g} km/h; "
-               f"lowest v while braking {lowest})")
+    elif partial or standing:
+        parts = []
+        if partial:  # the lowest speed of the presses that did not reach standstill, not of the standing ones
+            v = np.concatenate([cols["v"][a:b] for a, b in partial])
+            lowest = f"{np.nanmin(v):.1f} km/h" if np.isfinite(v).any() else "unknown: v stale"
+            parts.append(f"{len(partial)} brake application(s), none reached standstill (v < v_eps_kmh="
+                         f"{prm.v_eps_kmh:g} km/h; lowest v while braking {lowest})")
+        if standing:
+            parts.append(f"{standing} press(es) began at standstill (v < v_eps_kmh={prm.v_eps_kmh:g} km/h)")
+        why = "; ".join(parts)
     else:
         f = cols["f_brake"]
         top = f"{np.nanmax(f):.1f} N" if np.isfinite(f).any() else "no fresh value"

@@ -1,8 +1,9 @@
 """Decode one raw CAN log into episodes on the 50 Hz grid, through the quality gate.
 
 read frames → time order → per mapped message: length, checksum, counter, gap checks and vectorised decode →
-channel samples (unit, sign, plausibility) → verdict → causal resampling → brake applications → episodes.
-Pure apart from reading the log: the caller decides where episodes go.
+channel samples (unit, sign, plausibility) → verdict → causal resampling → episodes: brake applications to
+standstill (``decode.segment: applications``) or the whole log's gap-free segments (``whole``), see
+:mod:`pipeline.canbus.cut`. Pure apart from reading the log: the caller decides where episodes go.
 """
 
 from __future__ import annotations
@@ -61,7 +62,9 @@ class LogResult:
 
     report: QualityReport
     episodes: list[tuple[Application, dict[str, np.ndarray]]] = field(default_factory=list)
-    t0_log_s: float = 0.0  #: grid index 0 on the log's own clock (s)
+    #: log-clock time (s) of grid index 0, the first row of the whole log's grid (not of an episode: an episode's
+    #: first row, the manifest's ``t0_log_s``, is ``grid_t0_s + start * GRID_DT``, see :func:`episode_meta`)
+    grid_t0_s: float = 0.0
     epoch_of_zero: float | None = None  #: epoch (s) of log time 0; None when the logger wrote no absolute time
     t0_source: str = ""  #: where ``epoch_of_zero`` came from, or why there is none (``pipeline.canbus.clock``)
     partial_applications: int = 0
@@ -147,7 +150,7 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
             rep.add(Finding("counter errors", name, int(bad.sum()), max(len(bad) - 1, 1),
                             *_first(bad, rows[ok], t)), lim.max_counter_error_rate)
         ts = t[rows][ok]
-        per = message_period(msg, t[rows], smap.periods_ms.get(name), BUS_SILENCE_S)
+        per = message_period(msg, t[rows], smap.periods_ms.get(name))
         period, rep.periods[name] = per.seconds, per.as_dict()
         rep.notes += [x for x in (per.note(name),) if x]
         gaps = np.diff(ts) > lim.max_gap_periods * period + 1e-6
@@ -178,7 +181,7 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
     anchor = (ctrl_ts[0][0] - 0.001) if ctrl_ts else t_first
     anchor -= GRID_DT * np.floor((anchor - t_first) / GRID_DT)
     g = grid(anchor, t_last)
-    res.t0_log_s = float(anchor)
+    res.grid_t0_s = float(anchor)
     cols: dict[str, np.ndarray] = {}
     for c in [*OBS_CHANNELS, *ACTION_CHANNELS]:
         if c not in samples:
@@ -191,6 +194,8 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
     cut = cut_episodes(cols, prm)
     res.episodes, res.partial_applications, res.dropped = cut.episodes, cut.partial, cut.dropped
     rep.counts["segments" if prm.segment == "whole" else "brake_applications"] = cut.found + cut.partial
+    if prm.segment == "applications":
+        rep.counts["standing_presses"] = cut.standing
     rep.no_episode = cut.no_episode
     if res.partial_applications:
         rep.notes.append(f"{res.partial_applications} brake application(s) did not reach standstill")
@@ -200,11 +205,11 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
 
 
 def episode_meta(res: LogResult, j: int) -> dict[str, Any]:
-    """Grid facts of episode ``j``: its kind, start time on the log's clock (``t0_log_s``, s) and as epoch
-    seconds (``t0_epoch``, NaN when the log has no absolute time; ``t0_source`` says which), onset and stop
-    offsets (s), length."""
+    """Grid facts of episode ``j``: its kind, the time of its first row on the log's clock (``t0_log_s``, s:
+    the log grid's ``grid_t0_s`` plus the episode's start) and as epoch seconds (``t0_epoch``, NaN when the log
+    has no absolute time; ``t0_source`` says which), onset and stop offsets from that row (s), length."""
     a, cols = res.episodes[j]
-    t0 = res.t0_log_s + a.start * GRID_DT
+    t0 = res.grid_t0_s + a.start * GRID_DT
     epoch = float("nan") if res.epoch_of_zero is None else res.epoch_of_zero + t0
     return {"kind": a.kind, "t0_log_s": t0, "t0_epoch": epoch, "t0_source": res.t0_source,
             "onset_s": (a.onset - a.start) * GRID_DT, "stop_s": (a.stop - a.start) * GRID_DT,

@@ -2,11 +2,14 @@
 
 python-can's ``can.Logger`` / ``can.LogReader`` pick the writer/reader by suffix (``.blf .asc .log .trc .csv
 .mf4``, optionally ``.gz``); this module adds the atomic write (temp file + rename, so a crash never leaves a
-partial log) and a clear error for unsupported formats.
+partial log) and a clear error for unsupported formats. An ASC is read as latin-1, which takes every byte: CANoe
+writes its header in the PC's ANSI code page (cp1252 on a German PC: ``date Mo Mär 04 ...``), frame lines are
+ASCII.
 """
 
 from __future__ import annotations
 
+import gzip
 from collections.abc import Iterable, Iterator
 from datetime import datetime, timezone
 from pathlib import Path
@@ -63,4 +66,9 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
     fmt = log_format(path)
     if fmt not in READ_FORMATS:
         raise ValueError(f"cannot read CAN log format {fmt or path.name!r}; supported: {', '.join(READ_FORMATS)}")
+    if fmt == ".asc":  # python-can would open it with the locale's encoding (UTF-8): a cp1252 header stops it
+        opener = gzip.open if path.name.lower().endswith(".gz") else open
+        with opener(path, "rt", encoding="latin-1") as f:
+            yield from can.ASCReader(f)
+        return
     yield from can.LogReader(str(path))

@@ -4,6 +4,11 @@ Order: a ``messages: {NAME: {period_ms: ...}}`` override in the signal map (``ma
 ``GenMsgCycleTime`` (``dbc``); the robust median of the message's inter-arrival times in this log (``log``);
 otherwise ``DEFAULT_PERIOD_S`` (``default``). Real production DBCs often carry no cycle times, and a wrong
 period turns ordinary frames into gaps (the gap check and the hold expiry are both counted in periods).
+
+The log's median is measured on the message's own intervals: pauses longer than ``PAUSE_FACTOR`` times the
+median of all its intervals (a logger pause, a sender asleep) are left out, so a slow message (every 2 s, say)
+keeps its own period. A stated period is warned about when the frames arrive more than ``MISMATCH`` times
+more or less often than it says (both ways: every 5 ms against a stated 10 ms, or every 20 ms).
 """
 
 from __future__ import annotations
@@ -16,7 +21,8 @@ from cantools.database.can import Message
 
 DEFAULT_PERIOD_S = 0.01  #: period assumed when neither map, DBC nor log tells (s)
 MIN_INTERVALS = 9  #: inter-arrival times (10 frames) needed to take the period from the log
-MISMATCH = 0.5  #: relative difference between the stated period and the log's median that is warned about
+MISMATCH = 1.5  #: ratio (either way) between the stated period and the log's median that is warned about
+PAUSE_FACTOR = 3.0  #: an interval longer than this many times the median interval is a pause, not the period
 
 
 @dataclass(frozen=True)
@@ -38,23 +44,25 @@ class Period:
             return (f"{name}: no period in the DBC or the map and too few frames to measure one: assumed "
                     f"{self.seconds * 1e3:.0f} ms")
         med = self.log_median_s
-        if med is not None and abs(med / self.seconds - 1.0) > MISMATCH:
+        if med is not None and max(med / self.seconds, self.seconds / med) > MISMATCH:
             return (f"{name}: {self.source} period {self.seconds * 1e3:.1f} ms, but frames arrive every "
                     f"{med * 1e3:.1f} ms (median); set messages: {{{name}: {{period_ms: ...}}}} in the map")
         return None
 
 
-def log_median_period(ts: np.ndarray, max_interval_s: float) -> float | None:
+def log_median_period(ts: np.ndarray) -> float | None:
     """Median inter-arrival time (s) of ascending timestamps ``ts`` (s), ignoring repeats and pauses longer than
-    ``max_interval_s``; ``None`` with fewer than ``MIN_INTERVALS`` intervals."""
+    ``PAUSE_FACTOR`` times the median of all intervals; ``None`` with fewer than ``MIN_INTERVALS`` intervals."""
     d = np.diff(np.asarray(ts, dtype=np.float64))
-    d = d[(d > 0) & (d <= max_interval_s)]
-    return float(np.median(d)) if d.size >= MIN_INTERVALS else None
+    d = d[d > 0]
+    if d.size < MIN_INTERVALS:
+        return None
+    return float(np.median(d[d <= PAUSE_FACTOR * np.median(d)]))
 
 
-def message_period(msg: Message, ts: np.ndarray, override_ms: float | None, max_interval_s: float) -> Period:
+def message_period(msg: Message, ts: np.ndarray, override_ms: float | None) -> Period:
     """The period of ``msg`` given its frames' times ``ts`` (s, ascending) and the map's override (ms)."""
-    med = log_median_period(ts, max_interval_s)
+    med = log_median_period(ts)
     if override_ms:
         return Period(override_ms / 1e3, "map", med)
     if msg.cycle_time:

@@ -3,7 +3,8 @@
 A car that logs fewer channels than the test car (no yaw rate, steering or wheel pressures) still gets its
 report: the metrics a missing channel feeds are NaN and named (``not_computed``), the figure leaves absent traces
 out and says so. The steering ratio and wheelbase (for the expected yaw rate) come from the caller, else from the
-signal map's ``vehicle_params: {steering_ratio, wheelbase_m}``, else the test car's.
+signal map's ``vehicle_params: {steering_ratio, wheelbase_m}`` (:attr:`SignalMap.vehicle_params`), else the
+test car's. Each stop is measured from its application's own onset (the pre-roll may hold an earlier tap).
 """
 
 from __future__ import annotations
@@ -13,32 +14,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from pipeline.canbus.corpus import run_sheet_of
 from pipeline.canbus.decode import DecodeParams, decode_log
 from pipeline.canbus.resample import GRID_DT
-from pipeline.canbus.signalmap import SignalMap
+from pipeline.canbus.signalmap import VEHICLE_PARAMS, SignalMap
 from pipeline.contract import ACTION_CHANNELS, KMH_PER_MS, PRESSURE_CHANNELS, WHEEL_SPEED_CHANNELS, G
 from pipeline.metrics import braking_metrics, not_computed
 
 REPORT_CHANNELS = ("v", "f_brake", *WHEEL_SPEED_CHANNELS, "yaw_rate", "steer", *PRESSURE_CHANNELS)
 """What the report reads; ``v`` and ``f_brake`` are required (they find the brake applications)."""
 FIGURE_TRACES = (*WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS)
-GEOMETRY = ("steering_ratio", "wheelbase_m")  #: N_s (-) and L (m)
-
-
-def map_vehicle_params(smap: SignalMap) -> dict[str, float]:
-    """The signal map's optional ``vehicle_params`` (``steering_ratio``, ``wheelbase_m`` in m), validated."""
-    doc = yaml.safe_load(smap.source.read_text()) if smap.source and smap.source.is_file() else None
-    vp = (doc or {}).get("vehicle_params") or {}
-    where = f"{smap.source}: vehicle_params"
-    if not isinstance(vp, dict) or set(vp) - set(GEOMETRY):
-        raise ValueError(f"{where}: expected a mapping with {', '.join(GEOMETRY)}; got {vp!r}")
-    bad = [k for k, x in vp.items() if isinstance(x, bool) or not isinstance(x, int | float) or x <= 0]
-    if bad:
-        raise ValueError(f"{where}: {', '.join(bad)} must be a positive number")
-    return {k: float(x) for k, x in vp.items()}
+"""The figure's traces; the valve codes (``u_*``) join them when the map has any."""
 
 
 def car_geometry(smap: SignalMap, steering_ratio: float | None = None,
@@ -49,10 +36,10 @@ def car_geometry(smap: SignalMap, steering_ratio: float | None = None,
     """
     from pipeline.sim.params import VehicleParams  # numba-free
 
-    car, mapped = VehicleParams(), map_vehicle_params(smap)
+    car, mapped = VehicleParams(), smap.vehicle_params
     given = {"steering_ratio": steering_ratio, "wheelbase_m": wheelbase_m}
     out: dict[str, Any] = {"source": {}, "assumed": []}
-    for k in GEOMETRY:
+    for k in VEHICLE_PARAMS:
         if given[k]:
             out[k], out["source"][k] = float(given[k]), "command line"
         elif k in mapped:
@@ -62,6 +49,16 @@ def car_geometry(smap: SignalMap, steering_ratio: float | None = None,
             if smap.vehicle != car.name:
                 out["assumed"].append(k)
     return out
+
+
+def valve_codes(df: dict[str, np.ndarray]) -> np.ndarray | None:
+    """The valve codes ``(T, 4)`` of an episode for the figure, NaN in a wheel whose ``u_*`` the map lacks; None
+    when no valve code is mapped (a car without an HCU command on its bus)."""
+    if not any(c in df for c in ACTION_CHANNELS):
+        return None
+    n = len(df["t"])
+    return np.stack([np.asarray(df[c], np.float64) if c in df else np.full(n, np.nan) for c in ACTION_CHANNELS],
+                    axis=1)
 
 
 def braking_report(log: str | Path, db, smap: SignalMap, steering_ratio: float | None = None,
@@ -90,7 +87,8 @@ def braking_report(log: str | Path, db, smap: SignalMap, steering_ratio: float |
             ideal = float(sheet.get("ideal_distance_m", np.nan)) if j == 0 else float("nan")
         m = braking_metrics(df["t"], df["v"], df.get("yaw_rate"), df.get("steer"), df["f_brake"], w,
                             steering_ratio=geo["steering_ratio"], wheelbase_m=geo["wheelbase_m"],
-                            ideal_distance_m=ideal, v_eps_kmh=prm.v_eps_kmh, on_n=prm.brake_on_n)
+                            ideal_distance_m=ideal, v_eps_kmh=prm.v_eps_kmh, on_n=prm.brake_on_n,
+                            onset_index=a.onset - a.start)
         entry = {"index": j, "t_onset_s": round(a.onset * GRID_DT, 3), **m.as_dict(),
                  "not_computed": not_computed(m, df)}
         if plot:
@@ -98,10 +96,11 @@ def braking_report(log: str | Path, db, smap: SignalMap, steering_ratio: float |
 
             p = Path(plot)
             path = p if len(res.episodes) == 1 else p.with_name(f"{p.stem}_{j}{p.suffix}")
-            u = np.stack([df[c] for c in ACTION_CHANNELS], axis=1) if ACTION_CHANNELS[0] in df else None
+            u = valve_codes(df)
             braking_figure(df["t"], df, f"{log.name} #{j}", path, u, df["t"] if u is not None else None)
             entry["plot"] = str(path)
-            entry["plot_left_out"] = [c for c in FIGURE_TRACES if c not in df]
+            entry["plot_left_out"] = [c for c in FIGURE_TRACES + (ACTION_CHANNELS if u is not None else ())
+                                      if c not in df]
         out["applications"].append(entry)
     out["partial_applications"] = res.partial_applications
     return out

@@ -14,6 +14,7 @@ Policy (the controller sees only the past):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -45,7 +46,9 @@ class Application:
     """One episode on the grid (indices): rows ``start:end``, with ``start <= onset <= stop < end``.
 
     ``kind`` ``application``: a brake application (onset: brake on, stop: standstill); ``segment``: a gap-free
-    stretch of a whole log (onset = start, stop = end - 1)."""
+    stretch of a whole log (onset = start, stop = end - 1). The pre-roll ``start:onset`` may hold an earlier
+    press (a tap released before the onset, a bouncing switch): measure a stop from ``onset``, not from the
+    first ``f_brake`` above the threshold."""
 
     start: int
     onset: int
@@ -54,19 +57,27 @@ class Application:
     kind: str = "application"
 
 
+class Presses(NamedTuple):
+    """What :func:`brake_applications` found in a brake signal (grid indices)."""
+
+    applications: list[Application]  #: presses that braked the car to standstill, with pre- and post-roll
+    partial: list[tuple[int, int]]  #: ``(onset, release)`` of presses that did not reach standstill
+    standing: int  #: presses that began at standstill (``v < v_eps_kmh``): no braking run, neither of the above
+
+
 def brake_applications(f_brake: np.ndarray, v: np.ndarray, *, on_n: float = 30.0, off_n: float = 15.0,
-                       v_eps_kmh: float = 1.0, pre_roll: int = 25, post_roll: int = 10) -> tuple[list[Application],
-                                                                                                int]:
+                       v_eps_kmh: float = 1.0, pre_roll: int = 25, post_roll: int = 10) -> Presses:
     """Brake applications that end at standstill, each with up to ``pre_roll`` samples before onset and
-    ``post_roll`` after the stop; returns them and the number of applications that did not reach standstill.
+    ``post_roll`` after the stop; the presses that did not reach standstill, and the number that began at it.
 
     Onset: ``f_brake`` rises above ``on_n`` (N); release: it falls below ``off_n``; stop: the first sample after
     onset with ``v < v_eps_kmh`` (km/h) while still braking. The next onset is searched after the episode's end
     and after the release of any press that began inside it, so episodes never overlap and ``start <= onset``
-    (a flickering brake switch). A press that begins at standstill is no application (neither kept nor partial).
+    (a flickering brake switch). A press that begins at standstill (parked, creeping to a halt and pressing
+    again) is no application: it is only counted (``standing``).
     """
     fb = np.nan_to_num(f_brake, nan=0.0)
-    apps, partial = [], 0
+    apps, partial, standing = [], [], 0
     k, n, prev_end = 0, len(fb), 0
     while k < n:
         on = np.flatnonzero(fb[k:] > on_n)
@@ -77,6 +88,7 @@ def brake_applications(f_brake: np.ndarray, v: np.ndarray, *, on_n: float = 30.0
         release = onset + int(off[0]) if off.size else n
         still = np.flatnonzero(np.nan_to_num(v[onset:release], nan=np.inf) < v_eps_kmh)
         if still.size and still[0] == 0:  # pressed while standing (a re-press, creeping): no braking run
+            standing += 1
             k = release + 1
             continue
         if still.size:
@@ -87,9 +99,9 @@ def brake_applications(f_brake: np.ndarray, v: np.ndarray, *, on_n: float = 30.0
             prev_end = end
             k = _past_represses(fb, release + 1, end, on_n, off_n)
         else:
-            partial += 1
+            partial.append((onset, release))
             k = release + 1
-    return apps, partial
+    return Presses(apps, partial, standing)
 
 
 def _past_represses(fb: np.ndarray, k: int, end: int, on_n: float, off_n: float) -> int:

@@ -1,8 +1,9 @@
 """The signal map: which DBC signal carries each canonical channel, in which unit, with which sign.
 
-A YAML file (``data/dbc/signals.yaml`` for our test car) with ``dbc``, ``vehicle``, ``channels`` and
-``integrity``. ``dbc`` is resolved relative to **the map's own folder** (an absolute path works too; the
-command line's ``--dbc`` replaces it). Each channel entry::
+A YAML file (``data/dbc/signals.yaml`` for our test car) with ``dbc``, ``vehicle``, ``channels``, and optionally
+``integrity``, ``messages`` (period overrides) and ``vehicle_params`` (``steering_ratio``, ``wheelbase_m`` in m:
+the report's expected yaw rate); any other top-level key is an error. ``dbc`` is resolved relative to **the
+map's own folder** (an absolute path works too; the command line's ``--dbc`` replaces it). Each channel entry::
 
     yaw_rate: {message: ESP_02, signal: ESP_Gierrate, unit: deg/s,
                sign: {signal: ESP_VZ_Gierrate, negative_when: 1}, factor: 1.0, offset: 0.0}
@@ -19,12 +20,8 @@ axis pointing the other way); ``factor``/``offset`` apply after the unit convers
 
     channel = sign * (sum of the signals' physical values) * k_unit * factor * (-1 if invert) + offset
 
-Axes and signs are the data contract's (ISO 8855, x forward, y left, z up): ``ax < 0`` braking, ``ay > 0``
-turning left, ``yaw_rate > 0`` counter-clockwise seen from above, ``pitch_rate > 0`` nose going down,
-``roll_rate > 0`` right side going down, ``steer > 0`` left. ``ax``/``ay`` are body-fixed accelerometer readings
-(they include gravity projected by pitch and roll); **``az`` is gravity-compensated: about 0 m/s^2 at rest on
-level ground**. A raw IMU reads about +9.81 m/s^2 at rest: map it with ``offset: -9.80665`` (and ``invert: true``
-when its z axis points down); decode warns when a mapped ``az`` reads about 9.8 m/s^2 at rest.
+Axes and signs are the data contract's (:mod:`pipeline.contract`: ISO 8855, ``az`` gravity-compensated), checked
+on a decoded log by :mod:`pipeline.canbus.axes`.
 
 ``integrity`` names per message the rolling-counter and checksum signals and the algorithm with its options
 (``data_id``, ``add_length``, ``add_id``, ``counter_modulo``); see :mod:`pipeline.canbus.e2e` for the schemes.
@@ -41,23 +38,19 @@ import yaml
 from cantools.database.can import Database
 
 from pipeline.canbus.e2e import Integrity, integrity_problems
-from pipeline.contract import UNITS
+from pipeline.contract import UNITS, G
 
 # (signal unit, contract unit) -> multiplier. Same-unit pairs are implicit.
 UNIT_TO_CONTRACT: dict[tuple[str, str], float] = {
-    ("m/s", "km/h"): 3.6,
-    ("mph", "km/h"): 1.609344,
-    ("g", "m/s^2"): 9.80665,
-    ("deg/s", "rad/s"): 0.017453292519943295,
-    ("deg", "rad"): 0.017453292519943295,
-    ("bar", "MPa"): 0.1,
-    ("kPa", "MPa"): 0.001,
-    ("kN", "N"): 1000.0,
+    ("m/s", "km/h"): 3.6, ("mph", "km/h"): 1.609344, ("g", "m/s^2"): G, ("deg/s", "rad/s"): np.pi / 180,
+    ("deg", "rad"): np.pi / 180, ("bar", "MPa"): 0.1, ("kPa", "MPa"): 0.001, ("kN", "N"): 1000.0,
 }
 AS_IS = "as_is"
 """Unit of a proxy signal: no conversion, ``factor``/``offset`` alone make the channel (e.g. pedal force from
 master-cylinder pressure on a car that does not log the pedal)."""
 SEGMENTATION_CHANNELS = ("v", "f_brake")
+MAP_KEYS = ("dbc", "vehicle", "vehicle_params", "channels", "integrity", "messages")  #: a map's top-level keys
+VEHICLE_PARAMS = ("steering_ratio", "wheelbase_m")  #: ``vehicle_params`` keys: N_s (-) and L (m)
 
 
 @dataclass(frozen=True)
@@ -124,6 +117,7 @@ class SignalMap:
     integrity: dict[str, Integrity] = field(default_factory=dict)
     source: Path | None = None
     periods_ms: dict[str, float] = field(default_factory=dict)  #: ``messages: {NAME: {period_ms: ..}}`` (ms)
+    vehicle_params: dict[str, float] = field(default_factory=dict)  #: the given ones of ``VEHICLE_PARAMS`` (-, m)
 
     @property
     def dbc_path(self) -> Path | None:
@@ -172,26 +166,48 @@ class SignalMap:
 
 
 def load_signal_map(path: str | Path) -> SignalMap:
-    """Read a signal-map YAML; unknown channels or missing keys give an error naming the entry."""
+    """Read a signal-map YAML; an unknown top-level key or channel, or a missing key, gives a one-line error
+    naming the entry."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"signal map not found: {path}")
     doc = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: a signal map is a mapping with {', '.join(MAP_KEYS)}")
+    unknown = sorted(map(str, set(doc) - set(MAP_KEYS)))
+    if unknown:
+        raise ValueError(f"{path}: unknown top-level key(s) {', '.join(unknown)}; known: {', '.join(MAP_KEYS)}")
     channels = {name: _channel(path, name, entry) for name, entry in (doc.get("channels") or {}).items()}
     try:
         integrity = {m: _integrity(m, e or {}) for m, e in (doc.get("integrity") or {}).items()}
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
     return SignalMap(doc.get("vehicle", "unknown"), doc.get("dbc"), channels, integrity, path,
-                     _periods_ms(doc.get("messages") or {}, path))
+                     _periods_ms(doc.get("messages") or {}, path),
+                     _vehicle_params(doc.get("vehicle_params"), path))
+
+
+def _positive(x: Any) -> bool:
+    """A positive int or float (a bool is neither)."""
+    return isinstance(x, int | float) and not isinstance(x, bool) and x > 0
+
+
+def _vehicle_params(vp: Any, path: Path) -> dict[str, float]:
+    """``vehicle_params: {steering_ratio: 13.5, wheelbase_m: 2.7}`` (either may be left out) -> floats (-, m)."""
+    if vp is not None and (not isinstance(vp, dict) or set(vp) - set(VEHICLE_PARAMS)):
+        raise ValueError(f"{path}: vehicle_params: expected a mapping with {', '.join(VEHICLE_PARAMS)}; got {vp!r}")
+    bad = [k for k, x in (vp or {}).items() if not _positive(x)]
+    if bad:
+        raise ValueError(f"{path}: vehicle_params: {', '.join(bad)} must be a positive number")
+    return {k: float(x) for k, x in (vp or {}).items()}
 
 
 def _periods_ms(messages: dict, path: Path) -> dict[str, float]:
     """``messages: {NAME: {period_ms: 20}}`` -> ``{NAME: 20.0}``; a clear error on anything else."""
     out = {}
     for name, entry in messages.items():
-        ms = (entry or {}).get("period_ms") if isinstance(entry, dict) else None
-        if not isinstance(ms, int | float) or isinstance(ms, bool) or ms <= 0:
+        ms = entry.get("period_ms") if isinstance(entry, dict) else None
+        if not _positive(ms):
             raise ValueError(f"{path}: messages.{name} needs period_ms: a positive number of milliseconds")
         out[name] = float(ms)
     return out

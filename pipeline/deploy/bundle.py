@@ -13,7 +13,8 @@ SHA-256 of every file, provenance (registry version, MLflow run ids, dataset dig
 verification: on ``n`` recorded states the exports' logits differ from the torch policy's by at most
 ``LOGIT_TOLERANCE`` and their codes equal the torch policy's on every state (states where a wheel's two best
 logits are within the tolerance of each other count as ties, where either code is right); otherwise no bundle
-is written.
+is written. ``load_bundle`` refuses a bundle whose files differ from their hashes, and a ``slip_yaw`` bundle whose
+exports take no heading error (exported before the yaw guard used it: they would brake with the old guard).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from pipeline.canbus.dbc import file_sha256
 from pipeline.contract import OBS_CHANNELS, WHEELS, Valve
 from pipeline.fileio import atomic_dir, write_json
 from pipeline.policy.act import Policy
-from pipeline.policy.decisions import describe
+from pipeline.policy.decisions import describe, uses_heading
 from pipeline.policy.features import input_layout
 
 FORMAT = "reinvbc-bundle/1"
@@ -205,7 +206,8 @@ def write_bundle(policy: Policy, out: str | Path, states: np.ndarray, dbc: Path,
 
 
 def load_bundle(folder: str | Path, runtime: str = "onnx", threads: int = 1) -> tuple[dict, Runtime]:
-    """The manifest and a runtime of a bundle; files whose SHA-256 differ from the manifest are refused."""
+    """The manifest and a runtime of a bundle; files whose SHA-256 differ from the manifest are refused, and so is
+    a ``slip_yaw`` bundle whose export takes no heading error (exported before its yaw guard used it)."""
     folder = Path(folder)
     path = folder / MANIFEST
     if not path.is_file():
@@ -221,4 +223,10 @@ def load_bundle(folder: str | Path, runtime: str = "onnx", threads: int = 1) -> 
     if runtime not in RUNTIMES:
         raise ValueError(f"runtime must be one of {sorted(RUNTIMES)}")
     cls, name = RUNTIMES[runtime]
-    return manifest, cls(folder / name, threads)
+    rt = cls(folder / name, threads)
+    kind = manifest.get("decisions", {}).get("kind", "valve")
+    if uses_heading(kind) and not rt.takes_heading:
+        raise ValueError(f"{folder / name}: a {kind} export without the heading input, made before the yaw guard "
+                         f"took the heading error since brake onset; it would brake with the old guard: re-export "
+                         f"it (`reinvbc pull`)")
+    return manifest, rt

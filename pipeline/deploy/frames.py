@@ -1,6 +1,9 @@
 """Live CAN frames, one at a time: receive and check (counter, checksum, length, plausibility) and decode into
 contract channels; build the HCU valve-command frame. The per-log decoder (``canbus/decode.py``) does the same
-checks in bulk on recorded logs; this is its online counterpart, on the same DBC and signal map.
+checks in bulk on recorded logs; this is its online counterpart, on the same DBC and signal map, with the same
+parts: frames keyed by ID and the extended-ID flag, the raw rolling counter (``e2e.Protection.counters``), the
+checksum (``Protection.frame_ok``) and the channel conversion (``ChannelSource.to_channel``). One difference: a
+live counter may skip lost frames (``max_counter_step``), where the offline gate counts every skip as an error.
 """
 
 from __future__ import annotations
@@ -9,11 +12,12 @@ from dataclasses import dataclass, field
 
 import can
 import numpy as np
-from cantools.database.can import Database
+from cantools.database.can import Database, Message
 
 from pipeline.canbus.e2e import Protection
 from pipeline.canbus.encode import MessagePlan
-from pipeline.canbus.signalmap import SignalMap
+from pipeline.canbus.reader import EXT_FLAG
+from pipeline.canbus.signalmap import ChannelSource, SignalMap
 from pipeline.contract import ACTION_CHANNELS, PHYSICAL_RANGE
 
 COMMAND_MESSAGE = "HCU_VALVE_CMD"
@@ -22,12 +26,26 @@ MODE_PASSIVE, MODE_ACTIVE, MODE_FALLBACK = 0, 1, 2  #: ValveCmd_Mode: no control
 MAX_COUNTER_STEP = 3  #: a rolling counter may skip up to 2 lost frames; a repeat or a larger jump is a fault
 
 
+def max_counter_step(modulo: int) -> int:
+    """The largest step a rolling counter wrapping at ``modulo`` may take (lost frames): ``MAX_COUNTER_STEP``, but
+    at most half the modulo, so that a step back (a repeated old frame) is never taken for skipped frames (a 2-bit
+    counter: steps 1 and 2 only; 3 is a step back)."""
+    return min(MAX_COUNTER_STEP, modulo // 2)
+
+
+def frame_key(frame_id: int, extended: bool) -> int:
+    """The key of a frame ID on the bus: the ID with ``EXT_FLAG`` for a 29-bit one, as the log reader keys it
+    (``canbus/reader.py``): a standard and an extended frame of the same number are different messages."""
+    return frame_id | EXT_FLAG if extended else frame_id
+
+
 @dataclass
 class _Source:
-    message: object
-    channels: list[tuple]  #: (index, signals summed, scale, offset, sign signal, sign value meaning negative, lo, hi)
+    message: Message
+    channels: list[tuple[int, ChannelSource, float, float]]  #: (index in ``channels``, source, plausible lo, hi)
     protection: Protection | None
     extra: list[str] = field(default_factory=list)  #: raw signals kept by name
+    last_counter: int | None = None  #: raw counter of the last frame that passed its length and checksum
 
 
 class LiveDecoder:
@@ -43,47 +61,41 @@ class LiveDecoder:
         self.times = np.full(len(channels), -np.inf)
         self.extra: dict[str, float] = {}
         self.faults: list[str] = []
-        self._last_counter: dict[int, int] = {}
-        self._by_id: dict[int, _Source] = {}
+        self._by_key: dict[int, _Source] = {}
         for i, ch in enumerate(channels):
             src = smap.channels[ch]
             msg = db.get_message_by_name(src.message)
             integ = smap.integrity.get(src.message)
-            entry = self._by_id.setdefault(msg.frame_id, _Source(msg, [], Protection(msg, integ) if integ else None))
-            lo, hi = PHYSICAL_RANGE[ch]
-            entry.channels.append((i, src.signals, src.scale, src.offset, src.sign_signal, src.sign_negative_when,
-                                   lo, hi))
+            entry = self._by_key.setdefault(frame_key(msg.frame_id, msg.is_extended_frame),
+                                            _Source(msg, [], Protection(msg, integ) if integ else None))
+            entry.channels.append((i, src, *PHYSICAL_RANGE[ch]))
         for name in extra:
-            for entry in self._by_id.values():
+            for entry in self._by_key.values():
                 if name in {s.name for s in entry.message.signals}:
                     entry.extra.append(name)
 
     def feed(self, frame: can.Message) -> bool:
         """Take one received frame; returns whether it was accepted (unknown frames are ignored: False)."""
-        src = self._by_id.get(frame.arbitration_id)
+        src = self._by_key.get(frame_key(frame.arbitration_id, frame.is_extended_id))
         if src is None:
             return False
-        msg, data, fid = src.message, bytes(frame.data), frame.arbitration_id
+        msg, data, prot = src.message, bytes(frame.data), src.protection
         if len(data) != msg.length:
             self.faults.append(f"{msg.name}: length {len(data)} != {msg.length}")
             return False
-        prot = src.protection
         if prot and prot.integ.checksum and not prot.frame_ok(data):
             self.faults.append(f"{msg.name}: checksum")
             return False
-        decoded = msg.decode(data, decode_choices=False)
         if prot and prot.integ.counter:
-            ctr = int(decoded[prot.integ.counter])
-            last = self._last_counter.get(fid)
-            self._last_counter[fid] = ctr
-            if last is not None and not 1 <= (ctr - last) % prot.modulo <= MAX_COUNTER_STEP:
+            ctr = int(prot.counters(np.frombuffer(data, dtype=np.uint8)[None, :])[0])
+            last, src.last_counter = src.last_counter, ctr
+            if last is not None and not 1 <= (ctr - last) % prot.modulo <= max_counter_step(prot.modulo):
                 self.faults.append(f"{msg.name}: counter {last} -> {ctr}")
                 return False
-        for i, signals, scale, offset, sign_signal, negative_when, lo, hi in src.channels:  # ChannelSource.to_channel
-            v = sum(decoded[s] for s in signals) * scale
-            if sign_signal and decoded[sign_signal] == negative_when:
-                v = -v
-            v += offset
+        decoded = msg.decode(data, decode_choices=False)
+        for i, ch, lo, hi in src.channels:
+            v = float(ch.to_channel(sum(decoded[s] for s in ch.signals),
+                                    decoded[ch.sign_signal] if ch.sign_signal else None))
             self.values[i] = v if lo <= v <= hi else np.nan
             self.times[i] = frame.timestamp
         for name in src.extra:
@@ -109,4 +121,4 @@ class CommandEncoder:
         data = self.plan.encode(self.n, np.zeros(18), np.asarray(codes), {"valve_mode": mode})
         self.n += 1
         return can.Message(timestamp=timestamp, arbitration_id=self.plan.msg.frame_id, data=bytes(data),
-                           is_extended_id=False, is_rx=False)
+                           is_extended_id=self.plan.msg.is_extended_frame, is_rx=False)

@@ -3,10 +3,11 @@
 Every 20 ms cycle: take the frames received since the last cycle (checked and decoded by
 :class:`~pipeline.deploy.frames.LiveDecoder`), form the observation of the 18 contract channels (each the latest
 accepted value: the zero-order hold the training data was decoded with), push it into the h-step window, run the
-policy, and send the HCU valve-command frame (codes, mode, counter, checksum). The watchdog
-(:mod:`pipeline.deploy.watchdog`) decides per cycle between the policy and the safe mode. Everything received
-and sent goes to a BLF log; mode changes and their reasons to ``<log>.events.json``; the cycle times to
-``latency`` (s, frame-in to command-out of each cycle).
+policy (with the heading error since the brake onset, integrated here from the received samples, when its export
+takes it: a heading actor or a ``slip_yaw`` yaw guard), and send the HCU valve-command frame (codes, mode,
+counter, checksum). The watchdog (:mod:`pipeline.deploy.watchdog`) decides per cycle between the policy and the
+safe mode. Everything received and sent goes to a BLF log; mode changes and their reasons to
+``<log>.events.json``; the cycle times to ``latency`` (s, frame-in to command-out of each cycle).
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ class OnboardController:
         elif self.window is not None:
             self.window = np.concatenate([self.window[1:], obs[None]])
         if self.window is not None and self.runtime.takes_heading and np.all(np.isfinite(obs)):
-            self.psi = self.heading.update(obs[None])  # the heading error since the first complete sample
+            self.psi = self.heading.update(obs[None])  # since the brake onset (from the first complete sample)
         codes = SAFE_CODES
         if self.window is None:
             faults.append("no complete observation yet")

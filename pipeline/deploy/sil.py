@@ -128,7 +128,7 @@ class SilRig(Controller):
                 if any(f.kind == "checksum" and plan.name in f.messages for f in on):
                     plan.corrupt(data)
                 self.bus.send(can.Message(timestamp=self._stamp(ts), arbitration_id=plan.msg.frame_id,
-                                          data=bytes(data), is_extended_id=False))
+                                          data=bytes(data), is_extended_id=plan.msg.is_extended_frame))
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         t = self.k * DT_CONTROL

@@ -21,9 +21,10 @@ class Policy:
 
     ``decisions`` says what the actor's four choices per wheel mean (``decisions.py``): the valve codes
     themselves (``valve``, the paper's) or slip targets that the window's inner loop turns into codes (``slip``).
-    ``heading``: the actor also takes the heading error integrated since the episode began (rad; ``psi`` below),
+    ``heading``: the actor also takes the heading error integrated since the brake onset (rad; ``psi`` below),
     which the car's controller keeps (:class:`HeadingIntegrator`) with the car's ``steering_ratio`` and
-    ``wheelbase_m``; the yaw guard of ``slip_yaw`` decisions takes it too (``takes_heading``).
+    ``wheelbase_m``; the yaw guard of ``slip_yaw`` decisions takes it too, with or without ``heading``
+    (``takes_heading``).
     """
 
     def __init__(self, actor: Actor, obs_mean: torch.Tensor, obs_std: torch.Tensor, h: int,
@@ -94,9 +95,10 @@ class FixedChoices:
 
 
 class HeadingIntegrator:
-    """The heading error ``psi`` (rad) a heading policy takes, from successive observations: ``reward.Heading``'s
-    sum (the same as in training), starting at 0 with the first observation; on the car it starts again at every
-    brake application."""
+    """The heading error since the brake onset ``psi`` (rad, + = turned left) that a policy takes when its codes
+    depend on it (``Policy.takes_heading``: a heading actor, or the yaw guard of ``slip_yaw`` decisions), from
+    successive observations: ``reward.Heading``'s sum (the same as in training), 0 at the first observation and
+    whenever the pedal force is below ``reward.ONSET_N``, so it starts again at every brake application."""
 
     def __init__(self, steering_ratio: float, wheelbase_m: float) -> None:
         self.steering_ratio, self.wheelbase_m = steering_ratio, wheelbase_m

@@ -56,7 +56,7 @@ def state_dim(h: int, heading: bool = False) -> int:
 def state_features(window: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,
                    heading: torch.Tensor | None = None) -> torch.Tensor:
     """``(B, h * 22)`` from ``window (B, h, 18)`` in contract units and the per-channel ``mean``/``std``; with
-    ``heading (B,)`` (rad: the heading error integrated since the episode began, ``reward.Heading``) one more
+    ``heading (B,)`` (rad: the heading error integrated since the brake onset, ``reward.Heading``) one more
     column, ``heading / HEADING_SCALE_RAD`` clipped to ``HEADING_CLIP`` — what a 0.4 s window cannot show."""
     scaled = slip(window, V_EPS_KMH).clamp(*SLIP_CLIP) * SLIP_SCALE
     x = torch.cat([(window - mean) / std, scaled], dim=-1).flatten(1)

@@ -10,6 +10,7 @@ import pytest
 from pipeline.canbus.build import build_dataset
 from pipeline.canbus.clock import log_clock
 from pipeline.canbus.logs import write_log
+from pipeline.canbus.reader import read_frames
 from tests.canbus.drivelog import drive, stop_at, vw
 
 START = 1.7e9  #: epoch of the drive's time zero (2023-11-14T22:13:20Z)
@@ -59,11 +60,28 @@ def test_the_manifest_names_its_time_columns(tmp_path):
     assert {"kind", "t0_log_s", "t0_epoch", "t0_source", "onset_s", "stop_s"} <= set(man.columns)
 
 
-@pytest.mark.parametrize("date", ["Tue Nov 14 10:13:20.005 pm 2023", "Di Nov 14 22:13:20.005 2023",
-                                  "Mon Mär 04 09:00:00 2024"], ids=["12_hour", "german_day", "german_month"])
-def test_asc_date_headers_as_canoe_writes_them(tmp_path, date):
-    path = tmp_path / "canoe.asc"
-    path.write_text(f"date {date}\nbase hex  timestamps absolute\nno internal events logged\n"
-                    "   0.010000 1  100             Rx   d 1 00\nEnd TriggerBlock\n")
+def _canoe_asc(path, date: str, encoding: str = "utf-8"):
+    text = (f"date {date}\nbase hex  timestamps absolute\nno internal events logged\n"
+            "   0.010000 1  100             Rx   d 1 00\nEnd TriggerBlock\n")
+    path.write_bytes(text.encode(encoding))
+    return path
+
+
+@pytest.mark.parametrize("date, encoding", [
+    ("Tue Nov 14 10:13:20.005 pm 2023", "utf-8"), ("Di Nov 14 22:13:20.005 2023", "utf-8"),
+    ("Mon Mär 04 09:00:00 2024", "utf-8"), ("Mo Mär 04 09:00:00 2024", "cp1252"),
+], ids=["12_hour", "german_day", "german_month", "german_month_cp1252"])
+def test_asc_date_headers_as_canoe_writes_them(tmp_path, date, encoding):
+    # CANoe on a German PC writes the ANSI code page: "Mär" is the byte 0xE4, not UTF-8
+    path = _canoe_asc(tmp_path / "canoe.asc", date, encoding)
     want = 1709542800.0 if "Mär" in date else START + 0.005
     assert log_clock(path, 0.01) == (pytest.approx(want), "asc header date (read as UTC)")
+    frames, rr = read_frames(path)  # and the reader gets past that header too
+    assert rr.error is None and frames.t.tolist() == [0.01]
+
+
+def test_an_asc_date_header_not_understood_says_so_not_that_there_is_none(tmp_path):
+    path = _canoe_asc(tmp_path / "odd.asc", "Tue 14.11.2023 22:13:20")
+    epoch, source = log_clock(path, 0.01)
+    assert epoch is None
+    assert source.startswith("none: date header not understood: 'date Tue 14.11.2023 22:13:20' (expected e.g.")

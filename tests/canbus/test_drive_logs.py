@@ -51,6 +51,14 @@ def _slow_down(t: float) -> float:
     return 50.0 - 6.0 * min(max(t - 3.0, 0.0), 5.0)  # 50 -> 20 km/h between 3 and 8 s
 
 
+def _parked(t: float) -> float:
+    return 0.0
+
+
+def _slow_down_then_roll_to_a_halt(t: float) -> float:
+    return _slow_down(t) if t < 8.0 else max(20.0 * (9.0 - t), 0.0)  # 20 -> 0 km/h between 8 and 9 s, unbraked
+
+
 @pytest.mark.parametrize("speed, braking, dropouts, want", [
     (_cruise, lambda t: False, None,
      r"^no brake onset: f_brake never above brake_on_n=30 N \(max 0\.0 N over 1\d\.\d s\)$"),
@@ -61,13 +69,20 @@ def _slow_down(t: float) -> float:
      r"^no brake onset: .*; w_fl missing/stale on (39|40|41)% of the grid; w_fr missing/stale"),
     (stop_at(3.0, 6.0, 40.0), lambda t: t >= 3.0, {"ESP_19": (4.0, 4.5)},
      r"^all 1 brake application\(s\) to standstill dropped for gaps \(see warnings\)"),
-], ids=["no_onset", "no_standstill", "stale_wheels", "all_dropped"])
+    # parked with the pedal pressed: not "f_brake never above brake_on_n" (it was at 500 N)
+    (_parked, lambda t: 3.0 <= t < 8.0, None, r"^1 press\(es\) began at standstill \(v < v_eps_kmh=1 km/h\)$"),
+    # the lowest speed is that of the press that did not stop the car (20 km/h), not of the one at standstill
+    (_slow_down_then_roll_to_a_halt, lambda t: 3.0 <= t < 8.0 or t >= 9.5, None,
+     r"^1 brake application\(s\), none reached standstill \(v < v_eps_kmh=1 km/h; lowest v while braking "
+     r"2[01]\.\d km/h\); 1 press\(es\) began at standstill \(v < v_eps_kmh=1 km/h\)$"),
+], ids=["no_onset", "no_standstill", "stale_wheels", "all_dropped", "pressed_parked", "partial_and_parked"])
 def test_a_log_without_an_episode_says_why(tmp_path, speed, braking, dropouts, want):
     car = vw(tmp_path)
     res = decode_drive(tmp_path, car, drive(car, 10.0, speed, braking, dropouts=dropouts))
     assert res.episodes == [] and res.report.status != "quarantined"
     reason = res.report.as_dict()["no_episode"]
     assert re.search(want, reason), reason
+    assert res.report.counts["standing_presses"] == ("began at standstill" in reason)
 
 
 def test_decode_prints_the_reason_and_writes_it_into_the_quality_report(tmp_path, capsys):

@@ -36,8 +36,8 @@ def test_brake_applications_find_each_stop_with_pre_and_post_roll():
     f[320:390] = 500.0  # stop 2
     v[320:360] = np.linspace(10, 0.5, 40)
     v[360:] = 0.0
-    apps, partial = brake_applications(f, v, pre_roll=25, post_roll=10)
-    assert partial == 1
+    apps, partial, standing = brake_applications(f, v, pre_roll=25, post_roll=10)
+    assert partial == [(250, 300)] and standing == 0
     assert [(a.start, a.onset, a.stop, a.end) for a in apps] == [(25, 50, 120, 131), (295, 320, 357, 368)]
 
 
@@ -46,9 +46,22 @@ def test_a_brake_switch_pressed_again_inside_the_post_roll_stays_in_its_episode(
     # "application" starting after its own onset (start 14 > onset 6) -> negative onset offset, IndexError
     f = np.array([500.0] * 4 + [0.0] * 2 + [500.0] * 14)
     v = np.array([20.0, 10.0, 5.0] + [0.0] * 17)
-    apps, partial = brake_applications(f, v, pre_roll=25, post_roll=10)
-    assert partial == 0
+    apps, partial, standing = brake_applications(f, v, pre_roll=25, post_roll=10)
+    assert partial == [] and standing == 0
     assert [(a.start, a.onset, a.stop, a.end) for a in apps] == [(0, 0, 3, 14)]
+
+
+def test_presses_at_standstill_are_counted_apart_and_a_tap_may_sit_in_the_pre_roll():
+    n = 200
+    f, v = np.zeros(n), np.full(n, 40.0)
+    f[10:20] = 100.0  # a tap, released 20 samples before the onset: a partial press inside the pre-roll
+    f[40:100] = 500.0
+    v[40:80] = np.linspace(40, 0.5, 40)
+    v[80:] = 0.0
+    f[120:140] = f[160:170] = 500.0  # parked, pressed twice
+    apps, partial, standing = brake_applications(f, v, pre_roll=35, post_roll=10)
+    assert [(a.start, a.onset, a.stop) for a in apps] == [(5, 40, 79)] and partial == [(10, 20)] and standing == 2
+    assert f[apps[0].start:apps[0].onset].max() > 30.0  # the pre-roll holds the tap: measure from a.onset
 
 
 # A brake signal: runs of a pedal force (a switch's 0/500 N, any force, NaN for a stale sample), and a speed:
@@ -68,12 +81,15 @@ def _expand(runs: list[tuple[float, int]], n: int) -> np.ndarray:
 @given(_runs, _speeds, st.integers(1, 400), st.integers(0, 40), st.integers(0, 40))
 def test_cutting_never_crashes_and_never_overlaps(f_runs, v_runs, n, pre_roll, post_roll):
     f, v = _expand(f_runs, n), _expand(v_runs, n)
-    apps, partial = brake_applications(f, v, pre_roll=pre_roll, post_roll=post_roll)
-    assert partial >= 0
+    apps, partial, standing = brake_applications(f, v, pre_roll=pre_roll, post_roll=post_roll)
+    assert standing >= 0
+    for on, off in partial:  # pressed moving, released (or the log ended) before standstill
+        assert f[on] > 30.0 and on < off <= n and not (np.nan_to_num(v[on:off], nan=np.inf) < 1.0).any()
     for a in apps:
         assert 0 <= a.start <= a.onset <= a.stop < a.end <= n, a
         assert a.onset - a.start <= pre_roll and a.end - a.stop - 1 <= post_roll
         assert f[a.onset] > 30.0 and v[a.stop] < 1.0 and not v[a.onset] < 1.0  # pressed moving, braked to a stop
+        # the pre-roll need not be below brake_on_n: it may hold an earlier tap (a partial press) or a bounce
     assert all(b.start >= a.end for a, b in zip(apps, apps[1:], strict=False))
 
 

@@ -114,3 +114,38 @@ def test_the_dbc_is_found_relative_to_the_map_and_a_missing_one_says_where(tmp_p
         _ = load_signal_map(path).dbc_path
     text = str(err.value)
     assert "relative to the map's folder" in text and str((tmp_path / "maps").resolve()) in text and "--dbc" in text
+
+
+def test_vehicle_params_are_part_of_the_map_and_validated(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump({"dbc": "x.dbc", "vehicle_params": {"steering_ratio": 13.5, "wheelbase_m": 2}}))
+    assert load_signal_map(path).vehicle_params == {"steering_ratio": 13.5, "wheelbase_m": 2.0}
+    path.write_text(yaml.safe_dump({"dbc": "x.dbc", "vehicle_params": {"wheelbase_m": 2.7}}))
+    assert load_signal_map(path).vehicle_params == {"wheelbase_m": 2.7}  # either may be left out
+    for bad, text in (({"wheelbase": 2.6}, "expected a mapping with steering_ratio, wheelbase_m"),
+                      ([13.5, 2.7], "expected a mapping with steering_ratio, wheelbase_m"),
+                      ({"steering_ratio": 0, "wheelbase_m": True}, "steering_ratio, wheelbase_m must be a positive")):
+        path.write_text(yaml.safe_dump({"dbc": "x.dbc", "vehicle_params": bad}))
+        with pytest.raises(ValueError) as err:
+            load_signal_map(path)
+        assert str(err.value).startswith(f"{path}: vehicle_params: {text}") and "\n" not in str(err.value)
+
+
+def test_an_unknown_top_level_key_is_named_in_one_line(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump({"dbc": "x.dbc", "vehicle_param": {"steering_ratio": 13.5}, "chanels": {}}))
+    with pytest.raises(ValueError) as err:
+        load_signal_map(path)
+    assert str(err.value) == (f"{path}: unknown top-level key(s) chanels, vehicle_param; known: dbc, vehicle, "
+                              "vehicle_params, channels, integrity, messages")
+    path.write_text("- a list, not a map\n")
+    with pytest.raises(ValueError, match="a signal map is a mapping with dbc, vehicle"):
+        load_signal_map(path)
+
+
+def test_the_project_and_fixture_maps_still_load():
+    from tests.conftest import TOYOTA_SIGNALS
+
+    for path in (SIGNALS, TOYOTA_SIGNALS):
+        smap = load_signal_map(path)
+        assert smap.channels and smap.vehicle_params == {}

@@ -114,11 +114,12 @@ def test_the_live_decoder_reads_toyota_frames_and_rejects_a_bad_byte_sum(toyota)
     frame[OBS_CHANNELS.index("v")], frame[OBS_CHANNELS.index("steer")] = 42.5, -0.2
     for name in ("SPEED", "STEER_ANGLE_SENSOR"):
         plan = MessagePlan(db, smap, name)
-        assert dec.feed(can.Message(timestamp=0.01, arbitration_id=plan.msg.frame_id,
+        assert dec.feed(can.Message(timestamp=0.01, arbitration_id=plan.msg.frame_id, is_extended_id=False,
                                     data=bytes(plan.encode(0, frame, np.full(4, 3)))))
     assert dec.values[channels.index("v")] == pytest.approx(42.5)
     assert dec.values[channels.index("steer")] == pytest.approx(-0.2, abs=np.deg2rad(0.05))  # coarse + fraction
     plan = MessagePlan(db, smap, "SPEED")
     bad = plan.corrupt(plan.encode(1, frame * 2, np.full(4, 3)))
-    assert not dec.feed(can.Message(timestamp=0.02, arbitration_id=plan.msg.frame_id, data=bytes(bad)))
+    assert not dec.feed(can.Message(timestamp=0.02, arbitration_id=plan.msg.frame_id, is_extended_id=False,
+                                    data=bytes(bad)))
     assert dec.take_faults() == ["SPEED: checksum"] and dec.values[channels.index("v")] == pytest.approx(42.5)

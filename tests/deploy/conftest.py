@@ -44,6 +44,17 @@ def slip_band_policy(mean: torch.Tensor, std: torch.Tensor, lo: float = 3.0, hi:
     return Policy(actor.eval(), mean, std, H)
 
 
+def fixed_choice_policy(choice: tuple[int, int, int, int], decisions: str = "slip_yaw") -> Policy:
+    """A real :class:`Policy` (exportable, unlike ``act.FixedChoices``) whose actor makes one fixed choice per wheel
+    whatever the window: zero weights, the chosen logit's bias 1. Its actor takes no heading input, so with
+    ``slip_yaw`` only the yaw guard takes the heading error (the default profile without ``heading_input``)."""
+    actor = Actor(state_dim(H), (8,))
+    with torch.no_grad():
+        for i, c in enumerate(choice):
+            actor.output_layer.bias[4 * i + c] = 1.0
+    return Policy(actor.eval(), torch.zeros(len(OBS_CHANNELS)), torch.ones(len(OBS_CHANNELS)), H, decisions)
+
+
 @pytest.fixture(scope="session")
 def policy(episodes):
     """The slip-band policy, normalised on the recorded training episodes."""

@@ -117,11 +117,14 @@ def test_exports_compute_the_slip_features_of_the_torch_policy(tmp_path, policy,
     assert len(norm["input"]["per_step"]) == PER_STEP and "1 - w_fl / v" in norm["input"]["per_step"][18]
 
 
-@pytest.mark.parametrize("decisions,heading", [("slip", False), ("slip", True), ("slip_yaw", True)])
+@pytest.mark.parametrize("decisions,heading",
+                         [("slip", False), ("slip", True), ("slip_yaw", False), ("slip_yaw", True)])
 def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states, decisions, heading):
     """A policy whose choices are slip targets: the exports hold the inner loop (``policy/decisions.py``; with
     ``slip_yaw`` its yaw guard too), so their codes are the torch policy's valve codes, not its choice indices; a
-    heading policy's exports take the heading error as a second input. The bundle and the saved policy say so."""
+    policy whose codes depend on the heading error (a heading actor, or the yaw guard of ``slip_yaw`` even with an
+    actor that does not take it: ``Policy.takes_heading``) exports it as a second input. The bundle and the saved
+    policy say so."""
     from pipeline.policy import checkpoint
     from pipeline.policy.act import Policy
     from pipeline.policy.features import state_dim
@@ -130,13 +133,14 @@ def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states, d
     torch.manual_seed(1)
     slip_pol = Policy(random_actor(state_dim(policy.h, heading), (16,)).eval(), policy.obs_mean, policy.obs_std,
                       policy.h, decisions, heading)
+    assert slip_pol.takes_heading == (heading or decisions == "slip_yaw")
     w = torch.as_tensor(states[:500])
-    psi = np.linspace(-0.2, 0.2, 500).astype(np.float32) if heading else None
+    psi = np.linspace(-0.2, 0.2, 500).astype(np.float32) if slip_pol.takes_heading else None
     codes = slip_pol.act(w, psi)
     with torch.no_grad():
         choices = slip_pol.actor(slip_pol.state(w, None if psi is None else torch.from_numpy(psi))).argmax(-1).numpy()
     assert (codes != choices).any() and set(np.unique(codes)) > {0}
-    if heading:  # the heading input matters to this actor: an export without it would disagree
+    if slip_pol.takes_heading:  # the heading error matters (actor or guard): an export without it would disagree
         assert (slip_pol.act(w) != codes).any()
     if decisions == "slip_yaw":  # the recorded windows hold turning cars: the guard changes some of the codes
         unguarded = Policy(slip_pol.actor, policy.obs_mean, policy.obs_std, policy.h, "slip", heading)
@@ -144,10 +148,36 @@ def test_slip_decisions_export_with_their_inner_loop(tmp_path, policy, states, d
     m = write_bundle(slip_pol, tmp_path / "b", states, DBC, SIGNALS, {})
     assert m["decisions"]["kind"] == decisions and all(v["ok"] for v in m["verification"])
     assert ("yaw_guard" in m["decisions"]) == (decisions == "slip_yaw")
-    assert ("heading" in m["inputs"]) == heading
+    assert ("heading" in m["inputs"]) == slip_pol.takes_heading
     for kind in ("onnx", "torchscript"):
         rt = load_bundle(tmp_path / "b", kind)[1]
-        assert rt.takes_heading == heading and np.array_equal(rt.act(states[:500], psi), codes)
+        assert rt.takes_heading == slip_pol.takes_heading and np.array_equal(rt.act(states[:500], psi), codes)
+        if slip_pol.takes_heading:  # the export's heading input reaches the codes, as the torch policy's does
+            assert np.array_equal(rt.act(states[:500]), slip_pol.act(w))
     checkpoint.save(slip_pol, tmp_path / "p", (16,))
     back = checkpoint.load(tmp_path / "p")
     assert (back.decisions, back.heading) == (decisions, heading) and np.array_equal(back.act(w, psi), codes)
+
+
+def test_a_slip_yaw_bundle_exported_before_its_guard_took_the_heading_error_is_refused(tmp_path, policy, states):
+    """Before b2d11b5 only a heading actor made the exports take the heading error: such a ``slip_yaw`` bundle
+    verifies against the guard of then and would brake with it, silently; ``load_bundle`` refuses it, saying what
+    to do."""
+    from pipeline.policy.act import Policy
+    from pipeline.policy.features import state_dim
+    from tests.actors import random_actor
+
+    class ExportedBeforeHeadingGuard(Policy):  # the policy of then: the heading error only for a heading actor
+        @property
+        def takes_heading(self) -> bool:
+            return self.heading
+
+    torch.manual_seed(2)
+    old = ExportedBeforeHeadingGuard(random_actor(state_dim(policy.h), (16,)).eval(), policy.obs_mean,
+                                     policy.obs_std, policy.h, "slip_yaw")
+    m = write_bundle(old, tmp_path / "b", states[:200], DBC, SIGNALS, {})
+    assert m["decisions"]["kind"] == "slip_yaw" and "heading" not in m["inputs"]
+    for kind in ("onnx", "torchscript"):
+        with pytest.raises(ValueError, match=r"slip_yaw export without the heading input.*re-export it") as err:
+            load_bundle(tmp_path / "b", kind)
+        assert "\n" not in str(err.value)

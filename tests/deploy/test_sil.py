@@ -7,10 +7,16 @@ import can
 import numpy as np
 import pytest
 
+from pipeline.canbus.build import decode_context
+from pipeline.contract import ACTION_CHANNELS, OBS_CHANNELS
+from pipeline.deploy.bundle import write_bundle
+from pipeline.deploy.frames import COMMAND_MESSAGE, MODE_ACTIVE, MODE_SIGNAL, LiveDecoder
 from pipeline.deploy.sil import Fault, run_sil
 from pipeline.policy.act import PolicyController
 from pipeline.sim.runner import run_episodes
 from pipeline.sim.scenarios import IN_DISTRIBUTION, make_episode
+from tests.conftest import DBC, SIGNALS
+from tests.deploy.conftest import fixed_choice_policy
 
 # The stated tolerance, SIL vs in-process: the in-process evaluation hands the controller each 10 ms sample at its
 # instant; over the bus a channel arrives with its message's phase and only once sent (up to 20 ms older; the
@@ -35,6 +41,53 @@ def test_sil_run_equals_the_in_process_evaluation(bundle, policy, scenario):
     assert c["events"][1]["mode"] == "active" and c["events"][1]["t"] == pytest.approx(0.4)
     assert c["fallback_cycles"] == 20 and res["hcu_fallback_s"] == pytest.approx(0.4)
     assert res["hcu_fallback_from_s"] is None  # no fallback after start-up
+
+
+def _replay(log, bundle) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """Per cycle of a controller's BLF log: the observation it had decoded from the frames received before its
+    command (float32, contract order), the command's codes and its ``ValveCmd_Mode``."""
+    db, smap, _, _ = decode_context(str(bundle / DBC.name), str(bundle / SIGNALS.name))
+    sensors, hcu = LiveDecoder(db, smap, OBS_CHANNELS), LiveDecoder(db, smap, ACTION_CHANNELS, extra=(MODE_SIGNAL,))
+    command_id, out = db.get_message_by_name(COMMAND_MESSAGE).frame_id, []
+    for frame in can.BLFReader(str(log)):
+        if frame.arbitration_id != command_id:
+            sensors.feed(frame)
+            continue
+        assert hcu.feed(frame)
+        out.append((sensors.values.astype(np.float32), hcu.values.astype(np.int64), int(hcu.extra[MODE_SIGNAL])))
+    return out
+
+
+def test_a_slip_yaw_bundle_on_the_car_integrates_the_heading_error_as_the_policy_controller(tmp_path, states):
+    """The default profile's bundle: ``slip_yaw`` decisions, the yaw guard firming up with the heading error since
+    brake onset, which the onboard controller integrates and feeds to the export. Split friction at 55 km/h, the
+    left wheels at slip target 0.14, the right at 0.06: the car turns by ~1.3 deg, into the guard's heading band.
+    On the observations the controller received, every code it sent equals ``PolicyController``'s (the torch
+    policy with its own heading integrator), on cycles where the heading error changes the codes too; and the run
+    brakes as the in-process evaluation does, within the SIL tolerances above."""
+    pol = fixed_choice_policy((3, 1, 3, 1))
+    bundle = tmp_path / "b"
+    m = write_bundle(pol, bundle, states, DBC, SIGNALS, {})
+    assert not pol.heading and "heading" in m["inputs"]  # only the yaw guard takes it
+    spec = make_episode("split_friction_straight", 55.0, seed=21000)
+    res = run_sil(bundle, spec, log=tmp_path / "ctl.blf")
+    ref = PolicyController(pol)
+    ref.reset(np.zeros(1))
+    active = heading_matters = 0
+    for obs, sent, mode in _replay(tmp_path / "ctl.blf", bundle):
+        if ref.window is None and not np.all(np.isfinite(obs)):
+            continue  # the controller starts its window and heading error at the first complete observation
+        codes = ref.act(obs[None])[0]
+        if mode == MODE_ACTIVE:
+            active += 1
+            assert np.array_equal(sent, codes), f"cycle {active}: sent {sent}, PolicyController {codes}"
+            heading_matters += not np.array_equal(pol.act(ref.window)[0], codes)  # the guard without psi
+    assert active == res["controller"]["active_cycles"] > 100 and heading_matters >= 5
+    truth = run_episodes([spec], PolicyController(pol)).metrics(0)
+    got = res["metrics"]
+    assert got["distance_m"] == pytest.approx(truth.distance_m, rel=DISTANCE_RTOL)
+    assert abs(got["deviation_deg"] - truth.deviation_deg) <= max(DEVIATION_ATOL, DEVIATION_RTOL * truth.deviation_deg)
+    assert got["lockup"] == truth.lockup
 
 
 FAULTS = [

@@ -207,7 +207,8 @@ def test_model_returns_follow_the_reward_and_the_controller(model, episodes):
 
 
 def test_policy_params_are_validated_and_profiles_apply():
-    from pipeline.config import apply_profile, load_params, policy_config
+    from pipeline.config import load_params, policy_config
+    from pipeline.profiles import apply_profile
     from tests.conftest import ROOT
 
     base = load_params(ROOT / "params.yaml")
