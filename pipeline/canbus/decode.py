@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from cantools.database.can import Database, Message
+from cantools.database.can import Database
 
 from pipeline.canbus.axes import az_convention_note
 from pipeline.canbus.clock import log_clock
@@ -21,7 +21,7 @@ from pipeline.canbus.cut import cut_episodes
 from pipeline.canbus.e2e import Protection, counter_jumps
 from pipeline.canbus.period import message_period
 from pipeline.canbus.quality import Finding, QualityLimits, QualityReport
-from pipeline.canbus.reader import EXT_FLAG, read_frames
+from pipeline.canbus.reader import frame_key, read_frames
 from pipeline.canbus.resample import GRID_DT, Application, grid, hold
 from pipeline.canbus.signalmap import SEGMENTATION_CHANNELS, SignalMap
 from pipeline.canbus.vdecode import MessageDecoder
@@ -71,10 +71,6 @@ class LogResult:
     dropped: list[str] = field(default_factory=list)
 
 
-def _key(msg: Message) -> int:
-    return msg.frame_id | EXT_FLAG if msg.is_extended_frame else msg.frame_id
-
-
 def _first(mask: np.ndarray, rows: np.ndarray, t: np.ndarray) -> tuple[int | None, float | None]:
     hit = np.flatnonzero(mask)
     if not hit.size:
@@ -118,7 +114,7 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
         rep.notes.append(f"bus silent for > {BUS_SILENCE_S:.0f} s {silence.size} time(s), first at "
                          f"t={t_sorted[silence[0]] - t_sorted[0]:.3f} s")
 
-    known = {_key(m): m for m in db.messages}
+    known = {frame_key(m.frame_id, m.is_extended_frame): m for m in db.messages}
     by_key = np.argsort(frames.key, kind="stable")  # one pass: frames grouped by ID, read order kept inside
     uniq, first, count = np.unique(frames.key[by_key], return_index=True, return_counts=True)
     rows_of = {int(k): by_key[i: i + n] for k, i, n in zip(uniq, first, count, strict=True)}
@@ -127,7 +123,7 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
     samples: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
     for name in sorted(set(smap.messages()) | set(smap.integrity)):
         msg = db.get_message_by_name(name)
-        rows = rows_of.get(_key(msg), np.array([], dtype=np.int64))
+        rows = rows_of.get(frame_key(msg.frame_id, msg.is_extended_frame), np.array([], dtype=np.int64))
         rows = rows[np.argsort(t[rows], kind="stable")]
         good = frames.length[rows] == msg.length
         rep.add(Finding("length mismatch", name, int((~good).sum()), len(rows), *_first(~good, rows, t)),

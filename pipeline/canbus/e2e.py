@@ -221,7 +221,8 @@ class Protection:
     def expected(self, data: np.ndarray) -> np.ndarray:
         """The checksum each payload of ``(N, L)`` should carry, ``int64 (N,)``."""
         without = data[:, self.keep] if self.algo.whole_byte else None
-        f = _Frames(data & self.mask, without, self.message, self.counters(data), self.integ, self.options)
+        ctr = self.counters(data) if isinstance(self.integ.data_id, tuple) else None  # a data ID per counter value
+        f = _Frames(data & self.mask, without, self.message, ctr, self.integ, self.options)
         return self.algo.expected(f).astype(np.int64) & self.field_mask
 
     def verify(self, data: np.ndarray) -> np.ndarray:

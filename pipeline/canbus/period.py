@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 from cantools.database.can import Message
 
+from pipeline.canbus.dbc import cycle_time_s
+
 DEFAULT_PERIOD_S = 0.01  #: period assumed when neither map, DBC nor log tells (s)
 MIN_INTERVALS = 9  #: inter-arrival times (10 frames) needed to take the period from the log
 MISMATCH = 1.5  #: ratio (either way) between the stated period and the log's median that is warned about
@@ -66,7 +68,7 @@ def message_period(msg: Message, ts: np.ndarray, override_ms: float | None) -> P
     if override_ms:
         return Period(override_ms / 1e3, "map", med)
     if msg.cycle_time:
-        return Period(msg.cycle_time / 1e3, "dbc", med)
+        return Period(cycle_time_s(msg), "dbc", med)
     if med is not None:
         return Period(med, "log", med)
     return Period(DEFAULT_PERIOD_S, "default", med)

@@ -18,6 +18,12 @@ from pipeline.canbus.logs import log_format, read_log
 EXT_FLAG = 1 << 31
 
 
+def frame_key(frame_id: int, extended: bool) -> int:
+    """The key of a frame ID on the bus, as this reader keys frames: the ID with ``EXT_FLAG`` for a 29-bit one (a
+    standard and an extended frame of the same number are different messages)."""
+    return frame_id | EXT_FLAG if extended else frame_id
+
+
 @dataclass
 class Frames:
     """Data frames of one log, time-ordered as read. ``key`` = arbitration ID | EXT_FLAG for 29-bit IDs."""

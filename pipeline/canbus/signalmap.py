@@ -30,6 +30,7 @@ on a decoded log by :mod:`pipeline.canbus.axes`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -72,7 +73,7 @@ class ChannelSource:
         """The signal's name (the names joined with ``+`` for a combined channel; for messages, not look-ups)."""
         return "+".join(self.signals)
 
-    @property
+    @cached_property
     def scale(self) -> float:
         """Multiplier from the signal's physical value to the channel's unit, factor included."""
         target = UNITS[self.channel]

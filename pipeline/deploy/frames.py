@@ -2,7 +2,7 @@
 contract channels; build the HCU valve-command frame. The per-log decoder (``canbus/decode.py``) does the same
 checks in bulk on recorded logs; this is its online counterpart, on the same DBC and signal map, with the same
 parts: frames keyed by ID and the extended-ID flag, the raw rolling counter (``e2e.Protection.counters``), the
-checksum (``Protection.frame_ok``) and the channel conversion (``ChannelSource.to_channel``). One difference: a
+checksum (``Protection.verify``) and the channel conversion (``ChannelSource.to_channel``). One difference: a
 live counter may skip lost frames (``max_counter_step``), where the offline gate counts every skip as an error.
 """
 
@@ -16,7 +16,7 @@ from cantools.database.can import Database, Message
 
 from pipeline.canbus.e2e import Protection
 from pipeline.canbus.encode import MessagePlan
-from pipeline.canbus.reader import EXT_FLAG
+from pipeline.canbus.reader import frame_key
 from pipeline.canbus.signalmap import ChannelSource, SignalMap
 from pipeline.contract import ACTION_CHANNELS, PHYSICAL_RANGE
 
@@ -31,12 +31,6 @@ def max_counter_step(modulo: int) -> int:
     at most half the modulo, so that a step back (a repeated old frame) is never taken for skipped frames (a 2-bit
     counter: steps 1 and 2 only; 3 is a step back)."""
     return min(MAX_COUNTER_STEP, modulo // 2)
-
-
-def frame_key(frame_id: int, extended: bool) -> int:
-    """The key of a frame ID on the bus: the ID with ``EXT_FLAG`` for a 29-bit one, as the log reader keys it
-    (``canbus/reader.py``): a standard and an extended frame of the same number are different messages."""
-    return frame_id | EXT_FLAG if extended else frame_id
 
 
 @dataclass
@@ -83,11 +77,12 @@ class LiveDecoder:
         if len(data) != msg.length:
             self.faults.append(f"{msg.name}: length {len(data)} != {msg.length}")
             return False
-        if prot and prot.integ.checksum and not prot.frame_ok(data):
+        row = np.frombuffer(data, dtype=np.uint8)[None, :]
+        if prot and prot.integ.checksum and not prot.verify(row)[0]:
             self.faults.append(f"{msg.name}: checksum")
             return False
         if prot and prot.integ.counter:
-            ctr = int(prot.counters(np.frombuffer(data, dtype=np.uint8)[None, :])[0])
+            ctr = int(prot.counters(row)[0])
             last, src.last_counter = src.last_counter, ctr
             if last is not None and not 1 <= (ctr - last) % prot.modulo <= max_counter_step(prot.modulo):
                 self.faults.append(f"{msg.name}: counter {last} -> {ctr}")
