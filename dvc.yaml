@@ -1,5 +1,16 @@
 # ReinVBC pipeline: collect -> decode -> train_dynamics -> train_policy -> evaluate.
 # Each stage is one `reinvbc` subcommand over library code; each lists exactly the params it reads.
+#
+# Every output is `persist: true`. DVC deletes a stage's outputs before it runs the command, unless they persist
+# (dvc.org, `dvc repro`), so a stage that failed (a bad param, an exception) or was killed used to leave its
+# folder and metrics gone. Persisted, they stay in place, and the stage itself replaces them only when it
+# succeeds: each writes a hidden temp folder/file beside the output and swaps it in at the end
+# (pipeline/fileio.py). A failed or killed stage leaves the previous good outputs byte for byte, dvc.lock is not
+# updated, and `dvc status` shows the stage as changed until a run succeeds. The temps a killed stage left are
+# removed at its next start (pipeline/recovery.py), and its MLflow runs marked FAILED (pipeline/tracking.py).
+# The cost: DVC's run-cache skips stages with persisted outputs (dvc/stage/cache.py), so going back to an
+# earlier set of params re-runs the stage instead of restoring the old outputs from the run-cache
+# (`dvc checkout` after `git checkout` of dvc.lock still restores them from the cache).
 stages:
   collect:
     cmd: reinvbc collect --params params.yaml --out data/raw --metrics metrics/collect.json
@@ -11,10 +22,12 @@ stages:
     params:
       - collect
     outs:
-      - data/raw/${collect.campaign}
+      - data/raw/${collect.campaign}:
+          persist: true
     metrics:
       - metrics/collect.json:
           cache: false
+          persist: true
 
   decode:
     cmd: >-
@@ -29,10 +42,12 @@ stages:
     params:
       - decode
     outs:
-      - data/decoded
+      - data/decoded:
+          persist: true
     metrics:
       - metrics/decode.json:
           cache: false
+          persist: true
 
   train_dynamics:
     cmd: >-
@@ -45,10 +60,12 @@ stages:
     params:
       - dynamics
     outs:
-      - data/dynamics
+      - data/dynamics:
+          persist: true
     metrics:
       - metrics/dynamics.json:
           cache: false
+          persist: true
 
   train_policy:
     cmd: >-
@@ -63,10 +80,12 @@ stages:
     params:
       - policy
     outs:
-      - data/policy
+      - data/policy:
+          persist: true
     metrics:
       - metrics/policy.json:
           cache: false
+          persist: true
 
   evaluate:
     cmd: >-
@@ -85,10 +104,12 @@ stages:
     params:
       - evaluate
     outs:
-      - data/eval
+      - data/eval:
+          persist: true
     metrics:
       - metrics/evaluate.json:
           cache: false
+          persist: true
 
 plots:
   - data/dynamics/horizon_errors.csv:

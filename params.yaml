@@ -47,6 +47,7 @@ dynamics:
   latent: 0                    # per-episode latent (surface unknown at onset); 0 = the paper's model (bench/RESULTS.md)
   graph: gru                   # gru = the paper's four GRU modules; physics = hydraulics, wheels, speed, yaw as equations (bench/RESULTS.md)
   substeps: 5                  # physics graph only: sub-steps of its equations per 20 ms step
+  sensor_lag: false            # physics graph only: speed sensors read late, the roll-out carries the car's speeds (bench/RESULTS.md)
   kl_weight: 30.0              # latent only: weight of its KL term (1 = the ELBO)
   epochs: 30                   # paper profile: 1000
   batch: 128

@@ -85,7 +85,8 @@ def main() -> None:
         for runtime in ("onnx", "torchscript"):
             lat, n, runs = [], 0, 0
             while n < a.cycles:
-                res = run_sil(bundle, specs[runs % len(specs)], runtime=runtime, keep_latency=True)
+                res = run_sil(bundle, specs[runs % len(specs)], runtime=runtime, keep_latency=True,
+                              unverified=True)  # a bundle written here, not pulled from the registry
                 lat += res["latency"]
                 n += len(res["latency"])
                 runs += 1

@@ -63,7 +63,7 @@ def _cmd_decode(a: argparse.Namespace) -> int:
     cfg = _decode_cfg(a)
     if a.whole_log:
         cfg = dataclasses.replace(cfg, params=dataclasses.replace(cfg.params, segment="whole"))
-    result = decode.run(a.inputs, cfg, a.out, a.metrics, track=not a.no_track)
+    result = decode.run(a.inputs, cfg, a.out, a.metrics, track=not a.no_track, force=a.force)
     c = result.counts()
     what = "segments" if cfg.params.segment == "whole" else "episodes"
     print(f"{c['logs']} logs: {c['accepted']} accepted, {c['warnings']} with warnings, {c['quarantined']} "
@@ -73,6 +73,9 @@ def _cmd_decode(a: argparse.Namespace) -> int:
             print(f"  quarantined {r['path']}: {'; '.join(r['reasons'])}")
         elif r.get("no_episode"):
             print(f"  no {what[:-1]} from {r['path']}: {r['no_episode']}")
+        if r["status"] != "quarantined":
+            for why in r.get("incomplete", []):  # a cut or unfinalised log: frames are missing
+                print(f"  incomplete {r['path']}: {why}")
     return 0
 
 
@@ -82,6 +85,12 @@ def _cmd_report(a: argparse.Namespace) -> int:
 
     cfg = _decode_cfg(a)
     db, smap, _, _ = decode_context(cfg.dbc, cfg.signals)
+    if a.plot:  # a PNG beside the log, never over it (or over the map or DBC)
+        from pipeline.fileio import check_apart
+
+        if a.plot.suffix.lower() != ".png":
+            raise ValueError(f"--plot {a.plot}: not a .png path (the figure is a PNG)")
+        check_apart(a.plot, [a.log, cfg.signals, cfg.dbc or smap.dbc_path], "--plot")
     rep = braking_report(a.log, db, smap, a.steering_ratio, a.wheelbase, a.mu, a.plot, cfg.params)
     if a.json:
         print(json.dumps(rep, indent=2, default=float))
@@ -131,9 +140,12 @@ def _cmd_evaluate(a: argparse.Namespace) -> int:
 
 
 def _cmd_pull(a: argparse.Namespace) -> int:
+    from pipeline.deploy.anchor import loud_warnings
     from pipeline.deploy.pull import pull
 
-    m = pull(a.out, None if a.version is not None else a.alias, a.version, a.decoded, a.signals, a.states)
+    with loud_warnings("reinvbc pull"):
+        m = pull(a.out, None if a.version is not None else a.alias, a.version, a.decoded, a.signals, a.states,
+                 a.unverified)
     p = m["provenance"]
     print(f"{p['registered_model']} version {p['version']} ({', '.join(p['aliases']) or 'no alias'}) -> {a.out}: "
           f"{m['parameters']} parameters; " + "; ".join(
@@ -145,10 +157,12 @@ def _cmd_pull(a: argparse.Namespace) -> int:
 def _cmd_control(a: argparse.Namespace) -> int:
     import can
 
+    from pipeline.deploy.anchor import loud_warnings
     from pipeline.deploy.onboard import OnboardController
 
     bus = can.Bus(interface=a.interface, channel=a.channel, receive_own_messages=False)
-    ctl = OnboardController(a.bundle, bus, a.runtime, a.log, a.recover_cycles)
+    with loud_warnings("reinvbc control"):
+        ctl = OnboardController(a.bundle, bus, a.runtime, a.log, a.recover_cycles, unverified=a.unverified)
     try:
         ctl.run(a.duration)
     except KeyboardInterrupt:
@@ -161,12 +175,15 @@ def _cmd_control(a: argparse.Namespace) -> int:
 
 
 def _cmd_sil(a: argparse.Namespace) -> int:
+    from pipeline.deploy.anchor import loud_warnings
     from pipeline.deploy.sil import Fault, run_sil
     from pipeline.sim.campaign import TRACKS
     from pipeline.sim.scenarios import make_episode
 
     spec = make_episode(a.scenario, a.speed, TRACKS[a.track], seed=a.seed)
-    res = run_sil(a.bundle, spec, tuple(Fault.parse(f) for f in a.fault), a.runtime, a.log, a.realtime)
+    with loud_warnings("reinvbc sil"):
+        res = run_sil(a.bundle, spec, tuple(Fault.parse(f) for f in a.fault), a.runtime, a.log, a.realtime,
+                      unverified=a.unverified)
     m, c = res["metrics"], res["controller"]
     print(f"{a.scenario} at {spec.v0_kmh:g} km/h over the bus: {m['distance_m']:.2f} m, deviation "
           f"{m['deviation_deg']:.2f} deg, lock-up {'yes' if m['lockup'] else 'no'}; controller {c['active_cycles']} "
@@ -279,8 +296,11 @@ def _cmd_params(a: argparse.Namespace) -> int:
     import yaml
 
     from pipeline.config import load_params
-    from pipeline.profiles import apply_profile
+    from pipeline.profiles import apply_profile, check_all
 
+    if a.check:
+        print("\n".join(f"{path}: valid" for path in check_all(a.base)))
+        return 0
     merged = apply_profile(load_params(a.base), a.profile)
     text = f"# params.yaml for profile {a.profile!r} (written by `reinvbc params`)\n" + yaml.safe_dump(
         merged, sort_keys=False)
@@ -298,6 +318,11 @@ def _decode_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dbc", help="DBC file (default: the one the signal map names)")
     p.add_argument("--params", help="take decode settings from this params.yaml")
     p.add_argument("--workers", type=int, help="logs decoded in parallel (default: 2)")
+
+
+def _unverified_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--unverified", action="store_true", help=f"{what} (no registry at hand, a version gone, a "
+                   "hash that differs), with a warning; refused without it")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -322,7 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "report (OUT/quality.json, OUT/quality.md). Quarantined logs produce no Parquet; "
                                    "the run fails only when no log is usable (or any is quarantined, with --strict).")
     d.add_argument("inputs", nargs="+", help="log files or folders")
-    d.add_argument("--out", required=True, help="dataset folder (replaced atomically)")
+    d.add_argument("--out", required=True, help="dataset folder (replaced atomically; never an input, nor a "
+                   "folder that is not a decoded dataset unless --force)")
+    d.add_argument("--force", action="store_true", help="replace --out even if it is not a decoded dataset")
     _decode_options(d)
     d.add_argument("--strict", action="store_true", help="fail if any log is quarantined")
     d.add_argument("--metrics", help="also write the summary counts here (DVC metrics)")
@@ -411,6 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     pu.add_argument("--signals", default="data/dbc/signals.yaml", help="signal map + DBC for the bundle "
                     "(default: %(default)s)")
     pu.add_argument("--states", type=int, default=4096, help="states to verify on (default: %(default)s)")
+    _unverified_option(pu, "bundle weights that cannot be checked against the hashes recorded at registration")
     pu.set_defaults(func=_cmd_pull)
 
     co = sub.add_parser("control", help="run a bundle as the onboard braking controller on a CAN bus",
@@ -427,6 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     co.add_argument("--recover-cycles", type=int, help="good cycles before leaving the safe mode (default: h, "
                     "the bundle's window length: the policy resumes on fresh samples only)")
+    _unverified_option(co, "run a bundle that cannot be traced to its registered version")
     co.set_defaults(func=_cmd_control)
 
     si = sub.add_parser("sil", help="software in the loop: the simulator on a virtual bus, the controller answers",
@@ -443,6 +472,7 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("--runtime", default="onnx", choices=["onnx", "torchscript"])
     si.add_argument("--realtime", action="store_true", help="controller in its own thread on the wall clock")
     si.add_argument("--log", help="the controller's BLF log")
+    _unverified_option(si, "run a bundle that cannot be traced to its registered version")
     si.set_defaults(func=_cmd_sil)
 
     rd = sub.add_parser("readme", help="refresh the README's generated tables from the stage outputs",
@@ -477,6 +507,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--profile", default="default", help="default | tiny | paper")
     pr.add_argument("--base", default="params.yaml", help="(default: %(default)s)")
     pr.add_argument("--write", type=Path, help="write here instead of printing")
+    pr.add_argument("--check", action="store_true", help="validate the base file and every profile over it (types, "
+                    "ranges, keys; one line per problem) and write nothing")
     pr.set_defaults(func=_cmd_params)
     return p
 

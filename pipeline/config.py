@@ -2,42 +2,63 @@
 
 ``params.yaml`` is grouped by stage (DVC tracks each stage's keys). Profiles (``profiles/*.yaml``), overlays of
 the keys they change, are applied by :mod:`pipeline.profiles`.
+
+Every value is checked against its field's type hint and declared range (:mod:`pipeline.schema`) and every
+problem of the file is reported at once, one line each (``params.yaml: dynamics.batch = 0: must be an integer
+>= 1``). :func:`load_params` checks the whole file, so each stage refuses a bad file before it does any work,
+whichever section is wrong; ``reinvbc params --check`` checks it and every profile.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import yaml
-
 from pipeline.canbus.decode import DecodeParams
+from pipeline.canbus.logs import WRITE_FORMATS
 from pipeline.canbus.quality import QualityLimits
-from pipeline.names import CONTROLLER_NAMES, SCENARIO_NAMES
+from pipeline.dynamics.graph import GRAPHS
+from pipeline.names import TRACK_NAMES
+from pipeline.schema import DEVICE, FOLDER_NAME, ConfigError, param, show, split, unknown_keys, values_of
+from pipeline.yamlfile import read_yaml
 
 if TYPE_CHECKING:  # the simulator (numba) loads only for the stages that simulate
     from pipeline.sim.campaign import CampaignParams
 
+SECTIONS = ("collect", "decode", "dynamics", "policy", "evaluate")  #: the top-level keys of ``params.yaml``
+COLLECT_FORMATS = ("blf", "asc", "log", "trc", "csv")  #: log formats the collect stage writes
+DEVICES = "auto, cpu, cuda or cuda:N"
+
 
 def load_params(path: str | Path = "params.yaml") -> dict[str, Any]:
-    """The parsed parameter file, with a clear error when it is missing or not a mapping."""
+    """The parsed parameter file, every section validated; one clear error for a missing file, a YAML syntax error
+    (with its line and column) or a document that is not a mapping, one line per bad value."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"parameter file not found: {path}")
-    doc = yaml.safe_load(path.read_text())
+    doc = read_yaml(path, "parameter file")
     if not isinstance(doc, dict):
-        raise ValueError(f"{path}: expected a mapping of stage sections")
+        got = "it is empty" if doc is None else f"got {show(doc)}"
+        raise ValueError(f"{path}: expected a mapping of stage sections ({', '.join(SECTIONS)}); {got}")
+    check_params(doc, str(path))
     return doc
 
 
-def _build(cls: type, section: dict, where: str) -> Any:
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(section) - set(fields))
-    if unknown:
-        raise ValueError(f"{where}: unknown keys {unknown}; allowed: {sorted(fields)}")
-    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in section.items()}
-    return cls(**kwargs)
+def check_params(params: dict, source: str = "params") -> None:
+    """Raise one :class:`ConfigError` listing every problem of every section of ``params`` (read from ``source``)."""
+    problems = unknown_keys(params, SECTIONS, "")
+    for build in (collect_config, decode_config, dynamics_config, policy_config, evaluate_config):
+        try:
+            build(params, source)
+        except ConfigError as exc:
+            problems += exc.raw
+    if problems:
+        raise ConfigError(source, problems)
+
+
+def _raise(source: str, problems: list[str]) -> None:
+    if problems:
+        raise ConfigError(source, problems)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,33 +66,36 @@ class CollectConfig:
     """The ``collect`` stage: the campaign, the log format and optional bus faults."""
 
     campaign: CampaignParams
-    log_format: str = "blf"
-    start_time: str = "2026-06-01T09:00:00+00:00"
-    noise_scale: float = 1.0
-    fault_drop: float = 0.0
-    fault_bad_checksum: float = 0.0
+    log_format: str = param("blf", choices=COLLECT_FORMATS)
+    start_time: str = "2026-06-01T09:00:00+00:00"  #: ISO 8601 with a UTC offset: the first log's wall clock
+    noise_scale: float = param(1.0, ge=0.0)  #: sensor noise multiplier
+    fault_drop: float = param(0.0, ge=0.0, le=1.0)  #: bus faults per frame
+    fault_bad_checksum: float = param(0.0, ge=0.0, le=1.0)
 
 
-def collect_config(params: dict) -> CollectConfig:
-    """Validated ``collect`` section."""
+def collect_config(params: dict, source: str = "params") -> CollectConfig:
+    """Validated ``collect`` section (``campaign`` is the campaign's name)."""
     from pipeline.sim.campaign import CampaignParams
 
-    sec = dict(params.get("collect") or {})
-    outer = {k: sec.pop(k) for k in ("log_format", "start_time", "noise_scale", "fault_drop",
-                                     "fault_bad_checksum") if k in sec}
-    if "campaign" in sec:
-        sec["name"] = sec.pop("campaign")
-    camp = _build(CampaignParams, sec, "params collect")
-    for c in camp.controllers:
-        if c not in CONTROLLER_NAMES:
-            raise ValueError(f"params collect.controllers: unknown controller {c!r}; "
-                             f"known: {list(CONTROLLER_NAMES)}")
-    for s in camp.scenarios:
-        if s not in SCENARIO_NAMES:
-            raise ValueError(f"params collect.scenarios: unknown scenario {s!r}; known: {list(SCENARIO_NAMES)}")
-    cfg = CollectConfig(camp, **outer)
-    if cfg.log_format not in ("blf", "asc", "log", "trc", "csv"):
-        raise ValueError(f"params collect.log_format: {cfg.log_format!r} is not a writable log format")
+    sec, problems = values_of(params, "collect")
+    if isinstance(sec.get("start_time"), datetime):  # an unquoted YAML timestamp
+        sec["start_time"] = sec["start_time"].isoformat()
+    (camp, outer), errs = split(sec, "collect", [(CampaignParams, ()), (CollectConfig, ("campaign",))],
+                                 {"name": "campaign"})
+    _raise(source, problems + errs)
+    cfg = CollectConfig(CampaignParams(**camp), **outer)
+    c = cfg.campaign
+    if c.val_runs_per_cell >= c.runs_per_cell:
+        problems.append(f"collect.val_runs_per_cell = {c.val_runs_per_cell}: must be fewer than runs_per_cell "
+                        f"({c.runs_per_cell})")
+    try:
+        aware = datetime.fromisoformat(cfg.start_time).tzinfo is not None
+    except ValueError:
+        aware = False
+    if not aware:
+        problems.append(f"collect.start_time = {show(cfg.start_time)}: must be an ISO 8601 time with a UTC offset, "
+                        "e.g. '2026-06-01T09:00:00+00:00'")
+    _raise(source, problems)
     return cfg
 
 
@@ -82,10 +106,11 @@ class DecodeConfig:
     signals: str = "data/dbc/signals.yaml"
     dbc: str | None = None  #: default: the DBC the signal map names
     params: DecodeParams = dataclasses.field(default_factory=DecodeParams)
-    workers: int = 2
-    val_share: float = 1 / 6  #: validation share for logs without a run sheet
+    workers: int = param(2, ge=1)
+    val_share: float = param(1 / 6, ge=0.0, lt=1.0)  #: validation share for logs without a run sheet
     strict: bool = False
-    extra_campaigns: tuple[str, ...] = ()  #: further campaign folders beside the first input (iteration loop)
+    #: further campaign folders beside the first input (iteration loop)
+    extra_campaigns: tuple[str, ...] = param((), pattern=FOLDER_NAME, describe="a folder name under data/raw")
 
     def as_params(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -93,19 +118,19 @@ class DecodeConfig:
         return d
 
 
-def decode_config(params: dict) -> DecodeConfig:
-    """Validated ``decode`` section."""
-    sec = dict(params.get("decode") or {})
-    limits = _build(QualityLimits, sec.pop("limits", {}) or {}, "params decode.limits")
-    seg_keys = {f.name for f in dataclasses.fields(DecodeParams)} - {"limits"}
-    seg = {k: sec.pop(k) for k in list(sec) if k in seg_keys}
-    prm = _build(DecodeParams, seg, "params decode")
-    prm = dataclasses.replace(prm, limits=limits)
-    cfg = _build(DecodeConfig, {**sec, "params": prm}, "params decode")
-    if cfg.workers < 1:
-        raise ValueError("params decode.workers must be >= 1")
-    if any(not isinstance(c, str) or not c or "/" in c or c.startswith(".") for c in cfg.extra_campaigns):
-        raise ValueError("params decode.extra_campaigns: folder names under data/raw (no paths)")
+def decode_config(params: dict, source: str = "params") -> DecodeConfig:
+    """Validated ``decode`` section (``limits``: the quality gate)."""
+    sec, problems = values_of(params, "decode")
+    lim, lim_problems = values_of(sec, "limits", "decode.")
+    (prm, kw), errs = split(sec, "decode", [(DecodeParams, ("limits",)), (DecodeConfig, ("params",))],
+                            extra=("limits",))
+    (lim_kw,), lim_errs = split(lim, "decode.limits", [(QualityLimits, ())])
+    _raise(source, problems + lim_problems + errs + lim_errs)
+    cfg = DecodeConfig(params=DecodeParams(**prm, limits=QualityLimits(**lim_kw)), **kw)
+    if cfg.params.brake_off_n > cfg.params.brake_on_n:
+        problems.append(f"decode.brake_off_n = {cfg.params.brake_off_n:g}: must be at most brake_on_n "
+                        f"({cfg.params.brake_on_n:g}): a press is released below it")
+    _raise(source, problems)
     return cfg
 
 
@@ -113,21 +138,23 @@ def decode_config(params: dict) -> DecodeConfig:
 class DynamicsConfig:
     """The ``train_dynamics`` stage: architecture, training and the baselines."""
 
-    h: int = 20
-    hidden: int = 128
-    fc: tuple[int, ...] = (128, 128)
-    dropout: float = 0.1
-    latent: int = 0  #: per-episode latent size (0: none; ``pipeline/dynamics/model.py``)
-    graph: str = "gru"  #: ``gru`` (the paper's four GRU modules) or ``physics`` (``pipeline/dynamics/physics.py``)
-    substeps: int = 5  #: ``physics`` only: sub-steps of the braking equations per 20 ms step
+    h: int = param(20, ge=2)  #: stacked observations
+    hidden: int = param(128, ge=1)  #: GRU width per module
+    fc: tuple[int, ...] = param((128, 128), ge=1, min_len=1)  #: head layer widths
+    dropout: float = param(0.1, ge=0.0, lt=1.0)
+    latent: int = param(0, ge=0)  #: per-episode latent size (0: none; ``pipeline/dynamics/model.py``)
+    #: ``gru`` (the paper's four GRU modules) or ``physics`` (``pipeline/dynamics/physics.py``)
+    graph: str = param("gru", choices=tuple(GRAPHS))
+    substeps: int = param(5, ge=1)  #: ``physics`` only: sub-steps of the braking equations per 20 ms step
+    sensor_lag: bool = False  #: ``physics`` only: the speed sensors read late; the roll-out carries the car's speeds
     train: Any = None  # TrainParams
     baselines: bool = True
-    ensemble_members: int = 7
-    ensemble_epochs: int = 30
-    ensemble_lr: float = 1e-3
-    device: str = "auto"  #: auto = CUDA when available
-    threads: int = 2  #: CPU threads for torch
-    plots: int = 6  #: validation episodes drawn
+    ensemble_members: int = param(7, ge=1)
+    ensemble_epochs: int = param(30, ge=1)
+    ensemble_lr: float = param(1e-3, gt=0.0)
+    device: str = param("auto", pattern=DEVICE, describe=DEVICES)  #: auto = CUDA when available
+    threads: int = param(2, ge=1)  #: CPU threads for torch
+    plots: int = param(6, ge=0)  #: validation episodes drawn
 
     def resolved_device(self) -> str:
         import torch
@@ -137,22 +164,17 @@ class DynamicsConfig:
         return self.device
 
 
-def dynamics_config(params: dict) -> DynamicsConfig:
+def dynamics_config(params: dict, source: str = "params") -> DynamicsConfig:
     """Validated ``dynamics`` section."""
     from pipeline.dynamics.train import TrainParams
 
-    sec = dict(params.get("dynamics") or {})
-    train_keys = {f.name for f in dataclasses.fields(TrainParams)}
-    tp = _build(TrainParams, {k: sec.pop(k) for k in list(sec) if k in train_keys}, "params dynamics")
-    cfg = _build(DynamicsConfig, {**sec, "train": tp}, "params dynamics")
-    if cfg.h < 2 or tp.m < 1 or tp.epochs < 1 or cfg.latent < 0 or tp.kl_weight < 0:
-        raise ValueError("params dynamics: need h >= 2, m >= 1, epochs >= 1, latent >= 0, kl_weight >= 0")
-    from pipeline.dynamics.graph import GRAPHS
-
-    if cfg.graph not in GRAPHS:
-        raise ValueError(f"params dynamics: graph {cfg.graph!r} unknown; known: {', '.join(GRAPHS)}")
-    if cfg.graph == "physics" and (cfg.latent or cfg.substeps < 1):
-        raise ValueError("params dynamics: the physics graph draws recorded worlds (latent must be 0), substeps >= 1")
+    sec, problems = values_of(params, "dynamics")
+    (tp, kw), errs = split(sec, "dynamics", [(TrainParams, ()), (DynamicsConfig, ("train",))])
+    _raise(source, problems + errs)
+    cfg = DynamicsConfig(**kw, train=TrainParams(**tp))
+    if cfg.graph == "physics" and cfg.latent:
+        _raise(source, [f"dynamics.latent = {cfg.latent}: must be 0 with graph: physics (the physics graph draws "
+                        "recorded worlds)"])
     return cfg
 
 
@@ -162,57 +184,48 @@ class PolicyConfig:
 
     sac: Any = None  # SACParams
     train: Any = None  # PolicyTrainParams (its ``seed`` is set per entry of ``seeds``)
-    seeds: tuple[int, ...] = (0,)  #: one policy per seed; learning curves show mean +- SE across them
-    check_speed_kmh: float = 40.0  #: simulator check: the in-distribution scenarios at this speed
-    check_seeds: tuple[int, ...] = (1, 2)  #: noise seeds of the simulator check (repetitions per scenario)
+    #: one policy per seed; learning curves show mean +- SE across them
+    seeds: tuple[int, ...] = param((0,), ge=0, min_len=1)
+    check_speed_kmh: float = param(40.0, gt=0.0)  #: simulator check: the in-distribution scenarios at this speed
+    #: noise seeds of the simulator check (repetitions per scenario)
+    check_seeds: tuple[int, ...] = param((1, 2), ge=0, min_len=1)
     #: which best policy the stage writes: ``sim`` (best simulator check score), ``bar`` (best by the ABS bar on the
     #: check) or ``model`` (best model return)
-    output: str = "sim"
-    steering_ratio: float = 15.5  #: N_s of the car, for the reward's expected yaw rate
-    wheelbase_m: float = 2.68
+    output: str = param("sim", choices=("sim", "bar", "model"))
+    steering_ratio: float = param(15.5, gt=0.0)  #: N_s of the car, for the reward's expected yaw rate
+    wheelbase_m: float = param(2.68, gt=0.0)
     model_sample: bool = False  #: sample the dynamics model's Gaussian in roll-outs (else its mean)
-    device: str = "auto"
-    threads: int = 2
+    device: str = param("auto", pattern=DEVICE, describe=DEVICES)
+    threads: int = param(2, ge=1)
 
     resolved_device = DynamicsConfig.resolved_device
 
 
-def policy_config(params: dict) -> PolicyConfig:
+def policy_config(params: dict, source: str = "params") -> PolicyConfig:
     """Validated ``policy`` section: SAC keys and roll-out keys sit side by side in the file."""
     from pipeline.policy.sac import SACParams
     from pipeline.policy.train import PolicyTrainParams
 
-    sec = dict(params.get("policy") or {})
-    parts = {}
-    for name, cls in (("sac", SACParams), ("train", PolicyTrainParams)):
-        keys = {f.name for f in dataclasses.fields(cls)} - {"seed"}
-        parts[name] = _build(cls, {k: sec.pop(k) for k in list(sec) if k in keys}, "params policy")
-    cfg = _build(PolicyConfig, {**sec, **parts}, "params policy")
-    from pipeline.policy.nets import NETS
-
-    if not cfg.seeds or cfg.output not in ("sim", "bar", "model") or cfg.sac.net not in NETS:
-        raise ValueError(f"params policy: need at least one seed, output 'sim', 'bar' or 'model', and net one of "
-                         f"{NETS}")
+    sec, problems = values_of(params, "policy")
+    (sac, tr, kw), errs = split(sec, "policy", [(SACParams, ()), (PolicyTrainParams, ("seed",)),
+                                                 (PolicyConfig, ("sac", "train"))])
+    _raise(source, problems + errs)
+    cfg = PolicyConfig(sac=SACParams(**sac), train=PolicyTrainParams(**tr), **kw)
     t = cfg.train
-    from pipeline.policy.augment import MODES
-    from pipeline.policy.decisions import KINDS
-    from pipeline.policy.features import SCALES
-
-    for key, value, known in (("decisions", t.decisions, KINDS), ("aug_mode", t.aug_mode, MODES),
-                              ("input_scales", t.input_scales, SCALES)):
-        if value not in known:
-            raise ValueError(f"params policy.{key}: {value!r} is not one of {', '.join(known)}")
     if t.heading_input and cfg.sac.net != "joint":
-        raise ValueError("params policy.heading_input needs net: joint (the wheel network's views are per step)")
+        problems.append(f"policy.heading_input = true: needs net: joint, not {show(cfg.sac.net)} (the wheel network's "
+                        "views are per step)")
     if t.recorded_share:
-        t.check_recorded()
-    if len(t.slip_band) != 2 or not 0.0 <= t.slip_band[0] < t.slip_band[1]:
-        raise ValueError(f"params policy.slip_band: need [low, high] with 0 <= low < high, got {list(t.slip_band)}")
-    if t.iterations < 1 or t.envs < 1 or t.n_step < 1 or t.decision_steps < 1 or t.aug_low_kmh > t.aug_high_kmh \
-            or not 0.0 <= t.recorded_share < 1.0 or t.warmup_iterations < t.n_step * t.decision_steps:
-        raise ValueError("params policy: need iterations >= 1, envs >= 1, n_step >= 1, decision_steps >= 1, "
-                         "aug_low_kmh <= aug_high_kmh, 0 <= recorded_share < 1 and warmup_iterations >= n_step x "
-                         "decision_steps (the first update needs a complete transition)")
+        try:
+            t.check_recorded()
+        except ValueError as exc:
+            problems.append(f"policy.recorded_share = {t.recorded_share:g}: {exc}")
+    if t.aug_low_kmh > t.aug_high_kmh:
+        problems.append(f"policy.aug_low_kmh = {t.aug_low_kmh:g}: must be at most aug_high_kmh ({t.aug_high_kmh:g})")
+    if t.warmup_iterations < t.n_step * t.decision_steps:
+        problems.append(f"policy.warmup_iterations = {t.warmup_iterations}: must be >= n_step x decision_steps "
+                        f"({t.n_step * t.decision_steps}): the first update needs a complete transition")
+    _raise(source, problems)
     return cfg
 
 
@@ -220,26 +233,20 @@ def policy_config(params: dict) -> PolicyConfig:
 class EvaluateConfig:
     """The ``evaluate`` stage: repetitions, seeds, track, the promotion gate."""
 
-    repetitions: int = 5  #: noise seeds per scenario and controller
-    seed: int = 21
-    track: str = "test_track"  #: test_track or hil_rig
-    max_deviation_deg: float = 1.5  #: safety gate, every scenario
+    repetitions: int = param(5, ge=1)  #: noise seeds per scenario and controller
+    seed: int = param(21, ge=0)
+    track: str = param("test_track", choices=TRACK_NAMES)  #: test_track or hil_rig
+    max_deviation_deg: float = param(1.5, gt=0.0)  #: safety gate, every scenario
     reality_gap: bool = True  #: the OOD suite on the HIL rig too (paper Table sim_real_diff)
     model_gap: bool = True  #: the policy's (and abs's, rule's) episodes in the learned model from the car's starts
     robustness: bool = True  #: the in-distribution suite under each variant of ROBUSTNESS (policy vs abs)
     log_campaign: bool = True  #: write the policy's in-distribution runs as a raw campaign (iteration loop)
-    log_format: str = "blf"
+    log_format: str = param("blf", choices=tuple(f[1:] for f in WRITE_FORMATS))
 
 
-def evaluate_config(params: dict) -> EvaluateConfig:
+def evaluate_config(params: dict, source: str = "params") -> EvaluateConfig:
     """Validated ``evaluate`` section."""
-    from pipeline.sim.campaign import TRACKS
-
-    cfg = _build(EvaluateConfig, dict(params.get("evaluate") or {}), "params evaluate")
-    if cfg.repetitions < 1 or cfg.track not in TRACKS:
-        raise ValueError(f"params evaluate: need repetitions >= 1 and track in {sorted(TRACKS)}")
-    from pipeline.canbus.logs import WRITE_FORMATS
-
-    if f".{cfg.log_format}" not in WRITE_FORMATS:
-        raise ValueError(f"params evaluate.log_format: one of {[f[1:] for f in WRITE_FORMATS]}")
-    return cfg
+    sec, problems = values_of(params, "evaluate")
+    (kw,), errs = split(sec, "evaluate", [(EvaluateConfig, ())])
+    _raise(source, problems + errs)
+    return EvaluateConfig(**kw)

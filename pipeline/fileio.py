@@ -1,4 +1,5 @@
-"""Atomic outputs: every file the pipeline writes appears whole or not at all (temp file + rename)."""
+"""Atomic outputs: every file the pipeline writes appears whole or not at all (temp file + rename); a folder
+output replaces only a folder its writer wrote (never a file, never the user's own folder), never an input."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import json
 import os
 import shutil
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -61,15 +62,54 @@ def write_tensors(path: str | Path, tensors: dict[str, Any]) -> Path:
     return Path(path)
 
 
+MARKER = ".reinvbc-output"  #: written into every folder whose writer names no file of its own (``atomic_dir``)
+
+
+def check_apart(out: str | Path, inputs: Iterable[str | Path], what: str = "the output") -> None:
+    """Raise ``ValueError`` when ``out`` is, contains or lies inside one of ``inputs`` (files or folders): writing
+    it would replace or mix with the inputs. Paths are compared resolved (links and ``..`` followed)."""
+    o = Path(out).resolve()
+    for item in inputs:
+        p = Path(item).resolve()
+        how = "is" if o == p else "contains" if o in p.parents else "lies inside" if p in o.parents else ""
+        if how:
+            raise ValueError(f"{what} {out} {how} the input {item}: choose a folder apart from the inputs")
+
+
+def _check_replaceable(path: Path, marker: str, force: bool) -> None:
+    """Refuse to put a folder at ``path`` where that would lose data: a link or file there or on the way, or a
+    non-empty folder without ``marker`` (one this writer did not write) unless ``force``."""
+    if path.is_symlink():
+        raise ValueError(f"{path} is a symbolic link: refusing to replace it (give the folder itself)")
+    for p in [path, *path.parents]:
+        if os.path.lexists(p) and not p.is_dir():
+            raise ValueError(f"{p} is a file, not a folder: refusing to replace it with one")
+    if path.is_dir() and not force and not (path / marker).exists() and any(path.iterdir()):
+        raise ValueError(f"{path} exists and was not written by reinvbc (it has no {marker}): refusing to replace "
+                         "it and its files; choose a new folder or move this one away")
+
+
 @contextmanager
-def atomic_dir(path: str | Path) -> Iterator[Path]:
-    """Yield a temp folder to fill; on success it replaces ``path`` whole (the old folder is removed)."""
+def atomic_dir(path: str | Path, marker: str = MARKER, force: bool = False) -> Iterator[Path]:
+    """Yield a temp folder to fill; on success it replaces ``path`` whole (the old folder is removed).
+
+    ``marker`` is the file that says a folder is this writer's output: a manifest the writer always writes
+    (``manifest.parquet``, ``bundle.json``, ...), or by default :data:`MARKER`, which is then written into the
+    new folder. An existing folder is replaced only when it is empty, holds ``marker`` (so outputs written before
+    markers existed, or checked out by DVC, are recognised by their manifest) or ``force`` is set; a file is never
+    replaced by a folder (``ValueError`` before anything is written)."""
     path = Path(path)
+    _check_replaceable(path, marker, force)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.partial")
     tmp.mkdir()
     try:
+        if marker == MARKER:
+            (tmp / MARKER).write_text("written by reinvbc: `reinvbc` may replace this folder\n")
         yield tmp
+        if not (tmp / marker).is_file():
+            raise RuntimeError(f"the writer of {path} did not write its {marker}; {path} left as it was")
+        _check_replaceable(path, marker, force)  # again: the work may have taken long
         old = None
         if path.exists():
             old = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.old")

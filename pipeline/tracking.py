@@ -3,13 +3,20 @@
 Backend ``sqlite:///<root>/mlflow.db``, artefacts under ``<root>/mlruns/`` (the experiment is created with that
 artifact location), one experiment ``reinvbc``. Every stage run gets the git commit, the stage name and its
 parameters. ``<root>`` is the working directory, or ``REINVBC_HOME`` when set (tests point it at a temp dir).
+
+Run ids, hosts and times live here, never in DVC outputs (the same inputs give the same files): a stage finds the
+run behind an output by the output's content hash (:func:`find_run`, :func:`find_version`). Each run records
+the process that owns it (``reinvbc.pid``, ``reinvbc.host``, ``reinvbc.pid_start``); a stage's start marks the
+runs of processes that died without closing them FAILED (:func:`fail_orphans`).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
+import sys
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -22,6 +29,8 @@ for _k, _v in OFFLINE_ENV.items():
 import mlflow  # noqa: E402  (telemetry must be off before import)
 
 EXPERIMENT = "reinvbc"
+WEIGHTS_TAG = "weights_sha256"  #: a run's (or a model version's) weights file, by content
+FAILED_TAG = "reinvbc.failed_reason"  #: why :func:`fail_orphans` marked a run FAILED
 
 
 def project_root() -> Path:
@@ -70,10 +79,17 @@ def stage_run(stage: str, params: Mapping[str, Any], tags: Mapping[str, str] | N
               root: str | Path | None = None) -> Iterator[mlflow.ActiveRun]:
     """An MLflow run for one pipeline stage, with git commit, stage name and flattened parameters logged."""
     exp_id = configure(root)
-    with mlflow.start_run(experiment_id=exp_id, run_name=stage) as run:
+    fail_orphans(exp_id)
+    with mlflow.start_run(experiment_id=exp_id, run_name=stage, tags=owner_tags()) as run:
         mlflow.set_tags({"stage": stage, "git_commit": git_commit(root), **(tags or {})})
         mlflow.log_params(flatten(params))
         yield run
+
+
+def nested_run(name: str, parent: mlflow.ActiveRun, tags: Mapping[str, str] | None = None) -> mlflow.ActiveRun:
+    """A run nested in the stage's ``parent`` run (one per seed), with the owner tags from its start."""
+    return mlflow.start_run(run_name=name, nested=True, experiment_id=parent.info.experiment_id,
+                            tags={**owner_tags(), **(tags or {})})
 
 
 def alias_version(model: str, alias: str):
@@ -84,3 +100,67 @@ def alias_version(model: str, alias: str):
         return mlflow.MlflowClient().get_model_version_by_alias(model, alias)
     except MlflowException:
         return None
+
+
+def _start_ticks(pid: int) -> str | None:
+    """When process ``pid`` started (clock ticks since boot, Linux ``/proc``), or None where unknown."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat[stat.rindex(")") + 2:].split()[19]  # field 22, counted after "pid (comm)"
+
+
+def owner_tags() -> dict[str, str]:
+    """Tags naming this process, for a run it opens: pid, host and (Linux) the pid's start time."""
+    tags = {"reinvbc.pid": str(os.getpid()), "reinvbc.host": socket.gethostname()}
+    start = _start_ticks(os.getpid())
+    return tags | ({"reinvbc.pid_start": start} if start else {})
+
+
+def _alive(pid: int, start: str | None) -> bool:
+    """Whether ``pid`` is still the process that was recorded (same start time, where both are known)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: alive
+        pass
+    now = _start_ticks(pid)
+    return not (start and now and now != start)
+
+
+def fail_orphans(exp_id: str) -> list[str]:
+    """Mark FAILED the RUNNING runs of experiment ``exp_id`` whose owning process (:func:`owner_tags`) on this
+    host no longer exists — killed or crashed without closing them; returns their ids. Runs of other hosts, of
+    live processes, or without owner tags are left alone."""
+    client = mlflow.MlflowClient()
+    host, me = socket.gethostname(), os.getpid()
+    failed = []
+    for run in client.search_runs([exp_id], "attributes.status = 'RUNNING'", max_results=1000):
+        tags = run.data.tags
+        pid = tags.get("reinvbc.pid", "")
+        if tags.get("reinvbc.host") != host or not pid.isdigit() or _alive(int(pid), tags.get("reinvbc.pid_start")):
+            continue
+        why = (f"process {pid} on {host} ended without closing the run (killed or crashed); marked FAILED at the "
+               f"start of a later stage (pid {me})")
+        client.set_tag(run.info.run_id, FAILED_TAG, why)
+        client.set_terminated(run.info.run_id, "FAILED")
+        print(f"reinvbc: MLflow run {run.info.run_id} ({run.info.run_name}): {why}", file=sys.stderr)
+        failed.append(run.info.run_id)
+    return failed
+
+
+def find_run(stage: str, tag: str, value: str) -> str | None:
+    """The id of the newest finished run of ``stage`` tagged ``tag = value`` (an output's content hash), or None."""
+    runs = mlflow.search_runs(experiment_names=[EXPERIMENT], output_format="list", max_results=1,
+                              filter_string=f"tags.stage = '{stage}' and tags.`{tag}` = '{value}' "
+                                            "and attributes.status = 'FINISHED'",
+                              order_by=["attributes.start_time DESC"])
+    return runs[0].info.run_id if runs else None
+
+
+def find_version(model: str, tags: Mapping[str, str]):
+    """The newest version of registered ``model`` carrying every tag of ``tags`` (its files' hashes), or None."""
+    where = " and ".join([f"name = '{model}'", *(f"tags.`{k}` = '{v}'" for k, v in tags.items())])
+    return max(mlflow.MlflowClient().search_model_versions(where), key=lambda v: int(v.version), default=None)

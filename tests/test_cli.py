@@ -65,7 +65,8 @@ def test_readme_result_tables_are_generated_from_stage_outputs():
 
     from pipeline.readme import BLOCK
 
-    outs = [o for st in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].values() for o in st["outs"]]
+    outs = [o if isinstance(o, str) else next(iter(o))  # `- path` or `- path: {persist: true}`
+            for st in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].values() for o in st["outs"]]
     sources = [m["src"] for m in BLOCK.finditer((ROOT / "README.md").read_text())]
     for src in sources:
         assert any(src.startswith(o.replace("${collect.campaign}", "") + "/") for o in outs), src

@@ -9,7 +9,6 @@ a CAN_FD_MESSAGE_64 object sends the file back to python-can. ``tests/canbus/tes
 
 from __future__ import annotations
 
-import struct
 import zlib
 from pathlib import Path
 
@@ -24,6 +23,8 @@ from can.io.blf import (
     systemtime_to_timestamp,
 )
 from numba import njit
+
+from pipeline.canbus.blf_check import blf_header
 
 EXT_FLAG = np.uint32(1 << 31)
 UNSUPPORTED = -2
@@ -119,33 +120,33 @@ def _scan(buf, write, ts, unit, key, length, data, is_fd, counts):
 
 
 def inflate(path: Path) -> tuple[np.ndarray, float, str | None]:
-    """The concatenated inflated container data, the file's start timestamp, and the error that stopped the
-    walk (as python-can would raise it), if any."""
+    """The concatenated inflated container data, the file's start timestamp, and why the walk stopped early
+    (where python-can's reader would raise), if it did; ``ValueError`` for a file that is not a BLF log."""
     chunks: list[bytes] = []
     error = None
     with open(path, "rb") as f:
-        head = f.read(FILE_HEADER_STRUCT.size)
-        header = FILE_HEADER_STRUCT.unpack(head)  # struct.error on a cut header, like python-can
-        if header[0] != b"LOGG":
-            raise ValueError("BLFParseError: Unexpected file format")
+        header = blf_header(f.read(FILE_HEADER_STRUCT.size))  # ValueError: not a BLF log, or a cut header
         start = systemtime_to_timestamp(header[14:22])
         f.read(header[1] - FILE_HEADER_STRUCT.size)
         while True:
+            at = f.tell()
             raw = f.read(OBJ_HEADER_BASE_STRUCT.size)
             if not raw:
                 break
-            try:
-                signature, _, _, obj_size, obj_type = OBJ_HEADER_BASE_STRUCT.unpack(raw)
-            except struct.error as exc:
-                error = f"error: {exc}"
+            if len(raw) < OBJ_HEADER_BASE_STRUCT.size:
+                error = f"truncated: the object header at byte {at} is cut"
                 break
-            if signature != b"LOBJ":
-                error = "BLFParseError"
+            signature, _, _, obj_size, obj_type = OBJ_HEADER_BASE_STRUCT.unpack(raw)
+            if signature != b"LOBJ" or obj_size < OBJ_HEADER_BASE_STRUCT.size:
+                error = f"corrupt BLF: no object at byte {at}"
                 break
             obj = f.read(obj_size - OBJ_HEADER_BASE_STRUCT.size)
             f.read(obj_size % 4)
             if obj_type != LOG_CONTAINER:
                 continue
+            if len(obj) < LOG_CONTAINER_STRUCT.size:
+                error = f"truncated: the container at byte {at} is cut inside its header"
+                break
             method, _ = LOG_CONTAINER_STRUCT.unpack_from(obj)
             body = obj[LOG_CONTAINER_STRUCT.size:]
             if method == NO_COMPRESSION:
@@ -153,8 +154,8 @@ def inflate(path: Path) -> tuple[np.ndarray, float, str | None]:
             elif method == ZLIB_DEFLATE:
                 try:
                     chunks.append(zlib.decompressobj().decompress(body))
-                except zlib.error as exc:
-                    error = f"error: {exc}"
+                except zlib.error:
+                    error = f"corrupt BLF: the container at byte {at} does not inflate"
                     break
     return np.frombuffer(b"".join(chunks), dtype=np.uint8), start, error
 
@@ -181,6 +182,6 @@ def read_blf_arrays(path: str | Path):
     counts[:] = 0
     _scan(buf, True, ts, unit, key, length, data, is_fd, counts)
     if status == PARSE_ERROR and error is None:
-        error = "BLFParseError: Could not find next object"
+        error = "corrupt BLF: an object inside a container is not where the previous one ends"
     t = ts.astype(np.float64) * np.where(unit == 1, 1e-5, 1e-9) + start
     return t, key, length, data, is_fd, int(counts[1]), int(counts[2]), error

@@ -15,13 +15,13 @@ from typing import Any
 import pandas as pd
 from tqdm import tqdm
 
-from pipeline.canbus.corpus import deterministic_split, run_sheet_of
+from pipeline.canbus.corpus import deterministic_split, episode_stems, run_sheet_of
 from pipeline.canbus.dbc import file_sha256, load_dbc
 from pipeline.canbus.decode import DecodeParams, decode_log, episode_meta
 from pipeline.canbus.quality import ACCEPTED, QUARANTINED, WARNINGS
 from pipeline.canbus.signalmap import SEGMENTATION_CHANNELS, load_signal_map
 from pipeline.dataset import EPISODES_DIR, MANIFEST, dataset_digest, write_episode, write_manifest
-from pipeline.fileio import atomic_dir, write_json, write_text
+from pipeline.fileio import atomic_dir, check_apart, write_json, write_text
 
 
 @dataclass
@@ -49,7 +49,7 @@ def decode_context(dbc: str | None, signals: str, require: tuple[str, ...] = SEG
     return db, smap, file_sha256(dbc or smap.dbc_path), file_sha256(signals)
 
 
-def _decode_one(log: Path, out: Path, dbc: str | None, signals: str, prm: DecodeParams, val_share: float,
+def _decode_one(log: Path, stem: str, out: Path, dbc: str | None, signals: str, prm: DecodeParams, val_share: float,
                 root: Path | None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     db, smap, dbc_sha, map_sha = decode_context(dbc, signals, prm.required_channels)
     res = decode_log(log, db, smap, prm)
@@ -62,7 +62,7 @@ def _decode_one(log: Path, out: Path, dbc: str | None, signals: str, prm: Decode
     campaign = sheet.get("campaign", log.parent.name)
     rows = []
     for j, (a, df) in enumerate(res.episodes):
-        eid = f"{campaign}.{log.name.split('.')[0]}.{'s' if a.kind == 'segment' else ''}{j}"
+        eid = f"{stem}.{'s' if a.kind == 'segment' else ''}{j}"
         meta = episode_meta(res, j)
         row = {
             "episode_id": eid, "source_file": _rel(log, root), "source_sha256": sha,
@@ -91,14 +91,18 @@ def _rel(p: Path, root: Path | None) -> str:
 
 def build_dataset(logs: list[Path], out: str | Path, signals: str | Path, dbc: str | Path | None = None,
                   prm: DecodeParams | None = None, workers: int = 1, val_share: float = 1 / 6,
-                  strict: bool = False, root: Path | None = None, progress: bool = True) -> BuildResult:
+                  strict: bool = False, root: Path | None = None, progress: bool = True,
+                  force: bool = False) -> BuildResult:
     """Decode ``logs`` into ``out``. Fails (``ValueError``) when no log is usable, or with ``strict`` when any
-    log is quarantined; the old ``out`` is then left as it was."""
+    log is quarantined; the old ``out`` is then left as it was. ``out`` must not be or hold an input, and an
+    existing ``out`` must be a dataset (``manifest.parquet``) unless ``force``."""
     if not logs:
         raise ValueError("no CAN logs to decode")
     prm = prm or DecodeParams()
-    decode_context(str(dbc) if dbc else None, str(signals), prm.required_channels)  # validate before the workers
-    with atomic_dir(out) as tmp:
+    _, smap, _, _ = decode_context(str(dbc) if dbc else None, str(signals), prm.required_channels)  # before workers
+    check_apart(out, [*logs, signals, dbc or smap.dbc_path])
+    stems = episode_stems(logs)
+    with atomic_dir(out, marker=MANIFEST, force=force) as tmp:
         (tmp / EPISODES_DIR).mkdir()
         job = functools.partial(_decode_one, out=tmp, dbc=str(dbc) if dbc else None, signals=str(signals),
                                 prm=prm, val_share=val_share, root=root)
@@ -106,13 +110,14 @@ def build_dataset(logs: list[Path], out: str | Path, signals: str | Path, dbc: s
         if workers > 1 and len(logs) > 1:
             with ProcessPoolExecutor(max_workers=workers) as pool:
                 results = []
-                for r in pool.map(job, logs, chunksize=max(1, len(logs) // (4 * workers))):
+                for r in pool.map(job, logs, [stems[p] for p in logs],
+                                  chunksize=max(1, len(logs) // (4 * workers))):
                     results.append(r)
                     bar.update()
         else:
             results = []
             for log in logs:
-                results.append(job(log))
+                results.append(job(log, stems[log]))
                 bar.update()
         bar.close()
         rows = [row for rs, _ in results for row in rs]

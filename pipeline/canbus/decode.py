@@ -21,11 +21,12 @@ from pipeline.canbus.cut import cut_episodes
 from pipeline.canbus.e2e import Protection, counter_jumps
 from pipeline.canbus.period import message_period
 from pipeline.canbus.quality import Finding, QualityLimits, QualityReport
-from pipeline.canbus.reader import frame_key, read_frames
+from pipeline.canbus.reader import ReadReport, frame_key, read_frames
 from pipeline.canbus.resample import GRID_DT, Application, grid, hold
 from pipeline.canbus.signalmap import SEGMENTATION_CHANNELS, SignalMap
 from pipeline.canbus.vdecode import MessageDecoder
 from pipeline.contract import ACTION_CHANNELS, OBS_CHANNELS, PHYSICAL_RANGE
+from pipeline.schema import param
 
 BUS_SILENCE_S = 1.0  #: the whole bus quiet this long is a logger pause (noted; held values expire anyway)
 SEGMENT_MODES = ("applications", "whole")
@@ -36,13 +37,13 @@ class DecodeParams:
     """Segmentation and gate settings of the decode stage (``segment``: ``applications`` cuts brake
     applications to standstill, ``whole`` the log as gap-free segments of at least ``min_segment_s``)."""
 
-    pre_roll_s: float = 0.5
-    post_roll_s: float = 0.2
-    brake_on_n: float = 30.0
-    brake_off_n: float = 15.0
-    v_eps_kmh: float = 1.0
-    segment: str = "applications"
-    min_segment_s: float = 1.0
+    pre_roll_s: float = param(0.5, ge=0.0)  #: s of grid kept before brake onset
+    post_roll_s: float = param(0.2, ge=0.0)  #: s kept after standstill
+    brake_on_n: float = param(30.0, gt=0.0)  #: N
+    brake_off_n: float = param(15.0, ge=0.0)  #: N (at most ``brake_on_n``)
+    v_eps_kmh: float = param(1.0, gt=0.0)  #: standstill below (km/h)
+    segment: str = param("applications", choices=SEGMENT_MODES)
+    min_segment_s: float = param(1.0, gt=0.0)  #: s
     limits: QualityLimits = field(default_factory=QualityLimits)
 
     def __post_init__(self) -> None:
@@ -78,6 +79,28 @@ def _first(mask: np.ndarray, rows: np.ndarray, t: np.ndarray) -> tuple[int | Non
     return int(rows[hit[0]]), float(t[rows[hit[0]]] - t[0])
 
 
+def _read_findings(rep: QualityReport, rr: ReadReport, n_frames: int, lim: QualityLimits) -> None:
+    """What the reader found, into the report: a read that stopped early (a warning with frames, else fatal), an
+    unfinalised BLF header, skipped lines, error and remote frames above ``lim.warn_error_frame_rate``."""
+    rep.notes += rr.notes
+    if rr.cut_frames is not None:
+        rep.counts["cut_frames"] = rr.cut_frames
+    if rr.unfinalised:
+        rep.incomplete.append(rr.unfinalised)
+    if rr.truncated:
+        where = f" at byte {rr.byte_position}" if rr.byte_position is not None else ""
+        msg = f"read stopped early after {rr.frames_read} frames{where}: {rr.error}"
+        (rep.incomplete if rr.frames_read else rep.fatal).append(msg)
+    if rr.bad.count:
+        rep.counts["bad_lines"] = rr.bad.count
+        if n_frames:
+            rep.notes.append(rr.bad.text())
+    total = n_frames + rr.n_error_frames + rr.n_remote_frames
+    for kind, n in (("error frames", rr.n_error_frames), ("remote frames", rr.n_remote_frames)):
+        if total and n / total > lim.warn_error_frame_rate:
+            rep.findings.append(Finding(kind, "log", n, total))
+
+
 def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParams | None = None) -> LogResult:
     """Decode ``path`` with ``db`` and ``smap``; never raises on bad data (it quarantines instead)."""
     prm = prm or DecodeParams()
@@ -88,13 +111,10 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
     frames, rr = read_frames(path)
     rep.counts.update(frames=len(frames.t), error_frames=rr.n_error_frames, remote_frames=rr.n_remote_frames,
                       fd_frames=rr.n_fd_frames, extended_frames=rr.n_extended)
-    rep.notes += rr.notes
-    if rr.truncated:
-        where = f" at byte {rr.byte_position}" if rr.byte_position is not None else ""
-        msg = f"read stopped early after {rr.frames_read} frames{where}: {rr.error}"
-        (rep.notes if rr.frames_read else rep.fatal).append(msg)
+    _read_findings(rep, rr, len(frames.t), lim)
     if len(frames.t) == 0:
-        rep.fatal.append(rep.fatal.pop() if rep.fatal else "no data frames in the log")
+        bad = f": {rr.bad.text()}" if rr.bad.count else ""
+        rep.fatal.append(rep.fatal.pop() if rep.fatal else f"no data frames in the log{bad}")
         return res
     res.epoch_of_zero, res.t0_source = log_clock(path, float(frames.t.min()))
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from pipeline.schema import param
+
 ACCEPTED, WARNINGS, QUARANTINED = "accepted", "accepted_with_warnings", "quarantined"
 
 
@@ -17,12 +19,14 @@ ACCEPTED, WARNINGS, QUARANTINED = "accepted", "accepted_with_warnings", "quarant
 class QualityLimits:
     """Rates above which a finding quarantines the log (share of that message's frames or channel's samples)."""
 
-    max_checksum_error_rate: float = 0.02
-    max_counter_error_rate: float = 0.05
-    max_dlc_error_rate: float = 0.02
-    max_out_of_range_rate: float = 0.01
-    max_backwards_s: float = 0.001  #: timestamps may step back this much (merged channels) before quarantine
-    max_gap_periods: int = 3  #: a message missing for longer than this many periods is a gap
+    max_checksum_error_rate: float = param(0.02, ge=0.0, le=1.0)
+    max_counter_error_rate: float = param(0.05, ge=0.0, le=1.0)
+    max_dlc_error_rate: float = param(0.02, ge=0.0, le=1.0)
+    max_out_of_range_rate: float = param(0.01, ge=0.0, le=1.0)
+    max_backwards_s: float = param(0.001, ge=0.0)  #: s timestamps may step back (merged channels)
+    max_gap_periods: int = param(3, ge=1)  #: a message missing for longer than this many periods is a gap
+    #: error frames (or remote frames) above this share of all frames read give a warning (never quarantine)
+    warn_error_frame_rate: float = param(0.01, ge=0.0, le=1.0)
 
 
 @dataclass
@@ -57,6 +61,7 @@ class QualityReport:
     counts: dict[str, int] = field(default_factory=dict)
     periods: dict[str, dict[str, Any]] = field(default_factory=dict)  #: message -> ``Period.as_dict()``
     no_episode: str | None = None  #: why a usable log gave no episode
+    incomplete: list[str] = field(default_factory=list)  #: why frames are missing (cut, unfinalised): warnings
 
     def add(self, f: Finding, limit: float | None) -> None:
         if f.count == 0:
@@ -70,9 +75,10 @@ class QualityReport:
     def status(self) -> str:
         if self.fatal:
             return QUARANTINED
-        return WARNINGS if self.findings or self.notes else ACCEPTED
+        return WARNINGS if self.findings or self.notes or self.incomplete else ACCEPTED
 
     def as_dict(self) -> dict[str, Any]:
         return {"file": self.file, "status": self.status, "reasons": list(self.fatal),
-                "warnings": [f.text() for f in self.findings] + list(self.notes), "counts": dict(self.counts),
-                "no_episode": self.no_episode, "periods": dict(self.periods)}
+                "warnings": list(self.incomplete) + [f.text() for f in self.findings] + list(self.notes),
+                "counts": dict(self.counts), "no_episode": self.no_episode, "periods": dict(self.periods),
+                "incomplete": list(self.incomplete)}

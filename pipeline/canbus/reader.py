@@ -2,18 +2,25 @@
 
 Error and remote frames are skipped and counted; CAN FD and extended-ID frames are kept (an extended ID is
 stored with bit 31 set so it never collides with an 11-bit one). A read that stops early — a reader error, a
-BLF whose header promises more bytes or objects than the file holds — is recorded with the frame position, so
-the quality gate can report truncation instead of silently using half a log.
+BLF whose header promises more bytes or objects than the file holds, or whose last container is cut — is
+recorded with the frame position and the frames cut, so the quality gate can report truncation instead of
+silently using half a log; so are a BLF header the logger never finalised (:mod:`pipeline.canbus.blf_check`)
+and candump lines skipped as not understood. Reader errors are told in this project's words
+(:func:`read_error`), never as raw ``struct.error`` / ``UnicodeDecodeError`` texts.
 """
 
 from __future__ import annotations
 
+import gzip
+import struct
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.canbus.logs import log_format, read_log
+from pipeline.canbus.blf_check import check_blf
+from pipeline.canbus.logs import BadLines, log_format, read_log
 
 EXT_FLAG = 1 << 31
 
@@ -47,6 +54,9 @@ class ReadReport:
     frames_read: int = 0
     byte_position: int | None = None  #: where reading stopped, when the reader can tell
     file_size: int = 0
+    cut_frames: int | None = None  #: frames lost to a cut (BLF: exact from its header, else estimated)
+    unfinalised: str | None = None  #: a BLF whose header the logger never finalised: the warning
+    bad: BadLines = field(default_factory=BadLines)  #: candump lines skipped as not understood
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -66,7 +76,11 @@ def read_frames(path: str | Path, fast: bool = True) -> tuple[Frames, ReadReport
     if frames is None:
         frames = _read_python_can(path, rep)
     rep.frames_read = len(frames.t)
-    _check_blf_header(path, rep)
+    if log_format(path) == ".blf" and not path.name.lower().endswith(".gz"):
+        found = check_blf(path, rep.frames_read + rep.n_error_frames + rep.n_remote_frames)
+        rep.error = found.error if found.byte_position == 0 else rep.error or found.error  # header: its own words
+        rep.byte_position = found.byte_position if rep.byte_position is None else rep.byte_position
+        rep.cut_frames, rep.unfinalised, rep.notes = found.cut_frames, found.unfinalised, rep.notes + found.notes
     _check_asc_end(path, rep)
     rep.n_fd_frames = int(frames.is_fd.sum())
     rep.n_extended = int((frames.key & np.uint32(EXT_FLAG) != 0).sum())
@@ -81,7 +95,7 @@ def _read_python_can(path: Path, rep: ReadReport) -> Frames:
     fd: list[bool] = []
     add_t, add_k, add_d, add_fd = ts.append, keys.append, datas.append, fd.append  # the hot loop: no lookups
     try:
-        for m in read_log(path):
+        for m in read_log(path, rep.bad):
             if m.is_error_frame or m.is_remote_frame:
                 if m.is_error_frame:
                     rep.n_error_frames += 1
@@ -92,13 +106,29 @@ def _read_python_can(path: Path, rep: ReadReport) -> Frames:
             add_k(m.arbitration_id | EXT_FLAG if m.is_extended_id else m.arbitration_id)
             add_d(m.data)
             add_fd(m.is_fd)
-    except (ValueError, FileNotFoundError) as exc:
+    except Exception as exc:  # readers raise many types on garbage: struct.error, zlib.error, IndexError, ...
         if not ts and "cannot read CAN log format" in str(exc):
             raise
-        rep.error = f"{type(exc).__name__}: {exc}"
-    except Exception as exc:  # readers raise many types on garbage: struct.error, zlib.error, IndexError, ...
-        rep.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        rep.error = read_error(exc)
     return _to_arrays(ts, keys, datas, fd)
+
+
+def read_error(exc: BaseException) -> str:
+    """Why a reader stopped, in one line of this project's words (never a raw ``struct.error`` or
+    ``UnicodeDecodeError`` text)."""
+    if isinstance(exc, UnicodeDecodeError):
+        return f"not text: byte 0x{exc.object[exc.start]:02x} at offset {exc.start} is not {exc.encoding}"
+    if isinstance(exc, struct.error):
+        return "a record is cut or corrupt (shorter than its header says)"
+    if isinstance(exc, zlib.error):
+        return "compressed data is corrupt (does not inflate)"
+    if isinstance(exc, EOFError):
+        return "truncated: the compressed stream ends early"
+    if isinstance(exc, gzip.BadGzipFile):
+        return "not a gzip file (its name ends in .gz)"
+    if isinstance(exc, (ValueError, FileNotFoundError)):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 def _read_blf_fast(path: Path, rep: ReadReport) -> Frames | None:
@@ -107,36 +137,13 @@ def _read_blf_fast(path: Path, rep: ReadReport) -> Frames | None:
     try:
         out = read_blf_arrays(path)
     except Exception as exc:  # unreadable header: report like the python-can path does
-        rep.error = f"{type(exc).__name__}: {exc}"
+        rep.error = read_error(exc)
         return Frames(np.zeros(0), np.zeros(0, np.uint32), np.zeros(0, np.uint8), np.zeros((0, 8), np.uint8),
                       np.zeros(0, bool))
     if out is None:
         return None
     t, key, length, data, is_fd, rep.n_error_frames, rep.n_remote_frames, rep.error = out
     return Frames(t, key, length, data, is_fd)
-
-
-def _check_blf_header(path: Path, rep: ReadReport) -> None:
-    """BLF files state their size and object count; python-can stops quietly at a cut, so compare."""
-    if log_format(path) != ".blf" or path.name.endswith(".gz"):
-        return
-    import can
-
-    try:
-        with can.BLFReader(str(path)) as r:
-            declared_size, declared_objects = r.file_size, r.object_count
-    except Exception as exc:
-        rep.error = rep.error or f"unreadable BLF header: {exc}"
-        rep.byte_position = 0
-        return
-    n_seen = rep.frames_read + rep.n_error_frames + rep.n_remote_frames
-    if declared_size and declared_size > rep.file_size:
-        rep.error = rep.error or f"truncated: header declares {declared_size} bytes, file has {rep.file_size}"
-        rep.byte_position = rep.file_size
-    elif declared_objects and n_seen < declared_objects:
-        rep.error = rep.error or f"truncated: header declares {declared_objects} objects, read {n_seen}"
-    if declared_size and declared_size < rep.file_size:
-        rep.notes.append(f"{rep.file_size - declared_size} trailing bytes after the declared end")
 
 
 def _check_asc_end(path: Path, rep: ReadReport) -> None:

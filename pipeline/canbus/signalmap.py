@@ -11,14 +11,11 @@ map's own folder** (an absolute path works too; the command line's ``--dbc`` rep
     az:       {message: IMU, signal: AccZ, unit: m/s^2, offset: -9.80665}
     ay:       {message: IMU, signal: AccY, unit: m/s^2, invert: true}
 
-``unit`` is the signal's unit as the DBC scales it (any unit of the same quantity as the channel; see
-``UNIT_TO_CONTRACT``; ``as_is`` for a proxy that ``factor``/``offset`` convert). ``signals`` (instead of
-``signal``) sums several signals of the same message before the conversion: a coarse angle plus its fine
-fraction; the encoder splits a value back, the first signals taking whole multiples of their DBC resolution.
-``sign`` (optional) takes the sign from another signal of the same message; ``invert: true`` flips it (a sensor
-axis pointing the other way); ``factor``/``offset`` apply after the unit conversion::
-
-    channel = sign * (sum of the signals' physical values) * k_unit * factor * (-1 if invert) + offset
+``unit`` is the signal's unit as the DBC scales it (any unit of the same quantity as the channel, see
+:mod:`pipeline.canbus.units`; ``as_is`` for a proxy that ``factor``/``offset`` convert); :meth:`SignalMap.validate`
+refuses a ``unit`` that disagrees with the DBC signal's own and warns where the DBC gives none to compare with.
+``signals`` (instead of ``signal``) sums several signals of the same message; ``sign``, ``invert``, ``factor`` and
+``offset``: :class:`pipeline.canbus.channel.ChannelSource`.
 
 Axes and signs are the data contract's (:mod:`pipeline.contract`: ISO 8855, ``az`` gravity-compensated), checked
 on a decoded log by :mod:`pipeline.canbus.axes`.
@@ -29,83 +26,23 @@ on a decoded log by :mod:`pipeline.canbus.axes`.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field, fields
-from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import yaml
 from cantools.database.can import Database
 
+from pipeline.canbus.channel import SIGN_KEYS, ChannelSource
 from pipeline.canbus.e2e import Integrity, integrity_problems
-from pipeline.contract import UNITS, G
+from pipeline.canbus.units import dbc_unit_problem
+from pipeline.contract import UNITS
+from pipeline.schema import check, show
+from pipeline.yamlfile import read_yaml
 
-# (signal unit, contract unit) -> multiplier. Same-unit pairs are implicit.
-UNIT_TO_CONTRACT: dict[tuple[str, str], float] = {
-    ("m/s", "km/h"): 3.6, ("mph", "km/h"): 1.609344, ("g", "m/s^2"): G, ("deg/s", "rad/s"): np.pi / 180,
-    ("deg", "rad"): np.pi / 180, ("bar", "MPa"): 0.1, ("kPa", "MPa"): 0.001, ("kN", "N"): 1000.0,
-}
-AS_IS = "as_is"
-"""Unit of a proxy signal: no conversion, ``factor``/``offset`` alone make the channel (e.g. pedal force from
-master-cylinder pressure on a car that does not log the pedal)."""
 SEGMENTATION_CHANNELS = ("v", "f_brake")
 MAP_KEYS = ("dbc", "vehicle", "vehicle_params", "channels", "integrity", "messages")  #: a map's top-level keys
 VEHICLE_PARAMS = ("steering_ratio", "wheelbase_m")  #: ``vehicle_params`` keys: N_s (-) and L (m)
-
-
-@dataclass(frozen=True)
-class ChannelSource:
-    """Where one canonical channel comes from."""
-
-    channel: str
-    message: str
-    signals: tuple[str, ...]  #: one signal, or several of the same message whose physical values are summed
-    unit: str
-    factor: float = 1.0
-    offset: float = 0.0  #: added last, in the channel's unit (e.g. -9.80665 m/s^2 for a raw IMU's az)
-    sign_signal: str | None = None
-    sign_negative_when: int = 1
-    invert: bool = False  #: the sensor's axis points the other way: the channel is the value times -1
-
-    @property
-    def signal(self) -> str:
-        """The signal's name (the names joined with ``+`` for a combined channel; for messages, not look-ups)."""
-        return "+".join(self.signals)
-
-    @cached_property
-    def scale(self) -> float:
-        """Multiplier from the signal's physical value to the channel's unit, factor included."""
-        target = UNITS[self.channel]
-        k = 1.0 if self.unit in (target, AS_IS) else UNIT_TO_CONTRACT.get((self.unit, target))
-        if k is None:
-            raise ValueError(f"channel {self.channel}: no conversion from {self.unit!r} to {target!r}; known: "
-                             f"{sorted(u for u, t in UNIT_TO_CONTRACT if t == target)}")
-        return k * self.factor * (-1.0 if self.invert else 1.0)
-
-    def to_channel(self, value: float | np.ndarray, sign_value: float | np.ndarray | None = None) -> np.ndarray:
-        """Channel values (contract unit) from the signal's physical values (their sum for a combined channel)
-        and the sign signal's values."""
-        v = np.asarray(value, dtype=np.float64) * self.scale
-        if sign_value is not None:
-            v = np.where(np.asarray(sign_value) == self.sign_negative_when, -v, v)
-        return v + self.offset
-
-    def from_channel(self, x: float) -> tuple[float, int | None]:
-        """Signal physical value (and sign signal value, if any) that encodes channel value ``x``."""
-        y = (x - self.offset) / self.scale
-        if self.sign_signal is None:
-            return y, None
-        return abs(y), self.sign_negative_when if y < 0 else 1 - self.sign_negative_when
-
-    def split(self, y: float, steps: tuple[float, ...]) -> list[float]:
-        """Physical values of :attr:`signals` that sum to ``y``: each but the last takes the multiple of its DBC
-        resolution (``steps``) nearest to what is left, the last takes the rest (a coarse angle and its fraction)."""
-        parts = []
-        for step in steps[:-1]:
-            parts.append(round(y / step) * step)
-            y -= parts[-1]
-        return [*parts, y]
 
 
 @dataclass(frozen=True)
@@ -121,10 +58,12 @@ class SignalMap:
     vehicle_params: dict[str, float] = field(default_factory=dict)  #: the given ones of ``VEHICLE_PARAMS`` (-, m)
 
     @property
-    def dbc_path(self) -> Path | None:
-        """The DBC named by the map, resolved relative to the map's folder; an error says where it looked."""
+    def dbc_path(self) -> Path:
+        """The DBC named by the map, resolved relative to the map's folder; an error says where it looked (or that
+        the map names none)."""
         if self.dbc is None:
-            return None
+            raise FileNotFoundError(f"signal map {self.source} names no DBC: add dbc: FILE (relative to the map's "
+                                    "folder) or pass --dbc PATH")
         folder = self.source.parent if self.source else Path()
         path = folder / self.dbc
         if not path.is_file():
@@ -137,11 +76,14 @@ class SignalMap:
         """Names of the messages that carry mapped channels."""
         return sorted({s.message for s in self.channels.values()})
 
-    def validate(self, db: Database, require: tuple[str, ...] = SEGMENTATION_CHANNELS) -> None:
-        """Check that every named message and signal exists in ``db`` and that the channels ``require`` are
-        mapped; raise one error listing all problems."""
+    def validate(self, db: Database, require: tuple[str, ...] = SEGMENTATION_CHANNELS) -> list[str]:
+        """Check that every named message and signal exists in ``db``, that each channel's ``unit`` agrees with the
+        DBC signal's and that the channels ``require`` are mapped; raise one error listing all problems. Returns
+        (and warns about) the channels whose unit the DBC cannot confirm."""
         problems = [f"channel {c!r} must be mapped: brake applications are found with v and f_brake"
                     for c in require if c not in self.channels]
+        problems += [] if self.channels else ["no channel is mapped (channels: is empty)"]
+        notes: list[str] = []
         in_dbc = {m.name for m in db.messages}
         problems += [f"messages: {m!r} not in the DBC" for m in self.periods_ms if m not in in_dbc]
         for src in self.channels.values():
@@ -153,6 +95,11 @@ class SignalMap:
                 continue
             names = {s.name for s in msg.signals}
             problems += [f"{src.channel}: signal {s!r} not in message {src.message}" for s in sigs if s not in names]
+            for s in (s for s in src.signals if s in names):
+                problem, note = dbc_unit_problem(src.channel, src.unit, f"{src.message}.{s}",
+                                                 msg.get_signal_by_name(s).unit)
+                problems += [problem] if problem else []
+                notes += [note] if note and note not in notes else []
             try:
                 _ = src.scale
             except ValueError as exc:
@@ -162,28 +109,42 @@ class SignalMap:
                 problems += integrity_problems(it, db.get_message_by_name(it.message))
             except KeyError:
                 problems.append(f"integrity: message {it.message!r} not in the DBC")
+        where = self.source or "(built in code)"
         if problems:
-            raise ValueError("signal map does not fit the DBC:\n  " + "\n  ".join(problems))
+            raise ValueError(f"signal map {where} does not fit the DBC:" + (
+                f" {problems[0]}" if len(problems) == 1 else "".join(f"\n  {p}" for p in problems)))
+        if notes:
+            warnings.warn(f"signal map {where}: units taken on trust for {', '.join(notes)}", UnitWarning,
+                          stacklevel=2)
+        return notes
+
+
+class UnitWarning(UserWarning):
+    """A signal map's unit the DBC cannot confirm (it gives no unit, or one not known here)."""
 
 
 def load_signal_map(path: str | Path) -> SignalMap:
-    """Read a signal-map YAML; an unknown top-level key or channel, or a missing key, gives a one-line error
-    naming the entry."""
+    """Read a signal-map YAML; a syntax error (with its line), a document that is empty or not a mapping, an
+    unknown top-level key or channel, a missing key, a value of the wrong type or a unit with no conversion to the
+    contract's gives a one-line error naming the file and the entry."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"signal map not found: {path}")
-    doc = yaml.safe_load(path.read_text()) or {}
-    if not isinstance(doc, dict):
-        raise ValueError(f"{path}: a signal map is a mapping with {', '.join(MAP_KEYS)}")
+    doc = read_yaml(path, "signal map")
+    if not isinstance(doc, dict) or not doc:
+        got = "it is empty" if not doc else f"not a {'list' if isinstance(doc, list) else 'single value'}"
+        raise ValueError(f"{path}: a signal map is a mapping with {', '.join(MAP_KEYS)}; {got}")
     unknown = sorted(map(str, set(doc) - set(MAP_KEYS)))
     if unknown:
         raise ValueError(f"{path}: unknown top-level key(s) {', '.join(unknown)}; known: {', '.join(MAP_KEYS)}")
+    for key, kind in (("vehicle", str), ("dbc", str), ("channels", dict), ("integrity", dict), ("messages", dict)):
+        if doc.get(key) is not None and not isinstance(doc[key], kind):
+            raise ValueError(f"{path}: {key} = {show(doc[key])}: must be "
+                             f"{'a string' if kind is str else 'a mapping of NAME: {...} entries'}")
     channels = {name: _channel(path, name, entry) for name, entry in (doc.get("channels") or {}).items()}
     try:
         integrity = {m: _integrity(m, e or {}) for m, e in (doc.get("integrity") or {}).items()}
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
-    return SignalMap(doc.get("vehicle", "unknown"), doc.get("dbc"), channels, integrity, path,
+    return SignalMap(doc.get("vehicle") or "unknown", doc.get("dbc"), channels, integrity, path,
                      _periods_ms(doc.get("messages") or {}, path),
                      _vehicle_params(doc.get("vehicle_params"), path))
 
@@ -221,6 +182,8 @@ def _channel(path: Path, name: str, entry: dict[str, Any]) -> ChannelSource:
     """One channel entry of a map; errors name the file and the channel."""
     if name not in UNITS or name == "t":
         raise ValueError(f"{path}: {name!r} is not a canonical channel of the data contract")
+    if not isinstance(entry, dict):
+        raise ValueError(f"{path}: channel {name!r} = {show(entry)}: must be a mapping with message, signal, unit")
     unknown = sorted(set(entry) - set(CHANNEL_KEYS))
     if unknown:
         raise ValueError(f"{path}: channel {name!r} has unknown key(s) {', '.join(unknown)}; known: "
@@ -234,18 +197,32 @@ def _channel(path: Path, name: str, entry: dict[str, Any]) -> ChannelSource:
     if not isinstance(signals, list) or not signals or not all(isinstance(x, str) for x in signals):
         raise ValueError(f"{path}: channel {name!r}: signals must be a list of signal names")
     sign = entry.get("sign") or {}
-    return ChannelSource(name, entry["message"], tuple(signals), entry["unit"], float(entry.get("factor", 1.0)),
-                         float(entry.get("offset", 0.0)), sign.get("signal"), int(sign.get("negative_when", 1)),
-                         bool(entry.get("invert", False)))
+    if not isinstance(sign, dict) or (sign and "signal" not in sign) or set(sign) - {"signal", "negative_when"}:
+        raise ValueError(f"{path}: channel {name!r}: sign = {show(sign)}: must be a mapping with signal (and "
+                         "negative_when: 0 or 1)")
+    values = {"channel": name, "message": entry["message"], "signals": signals, "unit": entry["unit"],
+              **{k: entry[k] for k in ("factor", "offset", "invert") if k in entry},
+              **{f"sign_{k}": sign[k] for k in ("signal", "negative_when") if k in sign}}
+    kwargs, problems = check(ChannelSource, values, f"channels.{name}", SIGN_KEYS)
+    if problems:
+        raise ValueError(f"{path}: {'; '.join(problems)}")
+    src = ChannelSource(**kwargs)
+    try:
+        _ = src.scale
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    return src
 
 
 def _integrity(message: str, entry: dict[str, Any]) -> Integrity:
     """An :class:`Integrity` from a signal map's entry; unknown keys give an error naming them."""
     known = {f.name for f in fields(Integrity)} - {"message"}
+    if not isinstance(entry, dict):
+        raise ValueError(f"integrity {message} = {show(entry)}: must be a mapping with {', '.join(sorted(known))}")
     unknown = sorted(set(entry) - known)
     if unknown:
         raise ValueError(f"integrity {message}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-    did = entry.get("data_id")
-    kw = dict(entry, data_id=tuple(int(d) for d in did) if isinstance(did, list | tuple) else did)
-    return Integrity(message, entry.get("counter"), entry.get("checksum"),
-                     **{k: v for k, v in kw.items() if k not in ("counter", "checksum")})
+    kwargs, problems = check(Integrity, {"counter": None, "checksum": None, **entry}, f"integrity.{message}")
+    if problems:
+        raise ValueError("; ".join(problems))
+    return Integrity(message, **kwargs)

@@ -8,6 +8,10 @@ takes it: a heading actor or a ``slip_yaw`` yaw guard), and send the HCU valve-c
 counter, checksum). The watchdog (:mod:`pipeline.deploy.watchdog`) decides per cycle between the policy and the
 safe mode. Everything received and sent goes to a BLF log; mode changes and their reasons to
 ``<log>.events.json``; the cycle times to ``latency`` (s, frame-in to command-out of each cycle).
+
+Before the first cycle the bundle is checked (``load_bundle``: every file hashed and intact, the export computing
+what the bundle's weights compute) and traced to its registered version (``deploy/anchor.py``); a bundle that
+cannot be traced is refused unless ``unverified`` (then a warning, and the summary says so).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import numpy as np
 
 from pipeline.canbus.build import decode_context
 from pipeline.contract import DT_CONTROL, N_VALVE_CODES, OBS_CHANNELS, WHEELS, Valve
+from pipeline.deploy.anchor import UntracedError, allow, trace
 from pipeline.deploy.bundle import load_bundle
 from pipeline.deploy.frames import MODE_ACTIVE, MODE_FALLBACK, CommandEncoder, LiveDecoder
 from pipeline.deploy.watchdog import ACTIVE, Watchdog
@@ -35,11 +40,15 @@ class OnboardController:
     """The controller's state between cycles; ``cycle(now)`` runs one 20 ms cycle on ``bus``."""
 
     def __init__(self, bundle: str | Path, bus: can.BusABC, runtime: str = "onnx", log: str | Path | None = None,
-                 recover_cycles: int | None = None, budget_s: float = DT_CONTROL) -> None:
+                 recover_cycles: int | None = None, budget_s: float = DT_CONTROL, unverified: bool = False) -> None:
         """``recover_cycles`` (default: h, so that the policy gets control back on a window of fresh samples
         only, none of the values held during the fault); ``budget_s``: a cycle taking longer puts the next one
-        in the safe mode."""
+        in the safe mode; ``unverified``: run a bundle that cannot be traced to its registered version."""
         self.manifest, self.runtime = load_bundle(bundle, runtime)
+        try:
+            self.traced, self.unverified = trace(bundle, self.manifest), None
+        except UntracedError as exc:
+            self.traced, self.unverified = None, allow(exc, unverified)
         folder = Path(bundle)
         db, smap, _, _ = decode_context(str(folder / self.manifest["dbc"]), str(folder / self.manifest["signal_map"]))
         self.bus, self.h, self.budget_s = bus, int(self.manifest["h"]), budget_s
@@ -129,8 +138,10 @@ class OnboardController:
             k += 1
 
     def close(self) -> dict:
-        """Finish the logs (atomically) and return a summary: cycles, modes, transitions, latency p50/p99."""
-        summary = {"cycles": self.n, "active_cycles": self.modes.count(ACTIVE),
+        """Finish the logs (atomically) and return a summary: the bundle's registered version (or why it is
+        unverified), cycles, modes, transitions, latency p50/p99."""
+        summary = {"bundle": {"registered": self.traced, "unverified": self.unverified},
+                   "cycles": self.n, "active_cycles": self.modes.count(ACTIVE),
                    "fallback_cycles": self.n - self.modes.count(ACTIVE), "events": self.watchdog.events,
                    "latency_p50_ms": float(np.percentile(self.latency, 50) * 1e3) if self.latency else None,
                    "latency_p99_ms": float(np.percentile(self.latency, 99) * 1e3) if self.latency else None}

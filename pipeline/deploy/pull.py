@@ -1,5 +1,7 @@
 """``reinvbc pull``: a registered policy version (by alias or number) from the MLflow registry to a verified
-deployment bundle, with the states it is verified on taken from recorded data (the decoded dataset).
+deployment bundle, with the states it is verified on taken from recorded data (the decoded dataset). The
+downloaded weights must match the hashes recorded at registration (``deploy/anchor.py``) before they are loaded;
+the bundle carries them and names the version they were registered as.
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ import numpy as np
 
 from pipeline import tracking
 from pipeline.canbus.signalmap import load_signal_map
-from pipeline.deploy.bundle import write_bundle
+from pipeline.deploy.anchor import UntracedError, allow, check_registered
+from pipeline.deploy.bundle import Registered, write_bundle
 from pipeline.policy import checkpoint
 from pipeline.stages.train_policy import REGISTERED_MODEL
 
@@ -49,29 +52,43 @@ def recorded_states(decoded: str | Path, h: int, n: int = VERIFY_STATES, seed: i
 
 def pull(out: str | Path, alias: str | None = "champion", version: int | None = None,
          decoded: str | Path = "data/decoded", signals: str | Path = "data/dbc/signals.yaml",
-         n_states: int = VERIFY_STATES) -> dict:
-    """Fetch the registered policy, export and verify it, write the bundle to ``out``; returns the manifest."""
+         n_states: int = VERIFY_STATES, unverified: bool = False) -> dict:
+    """Fetch the registered policy, check its weights against the registry's hashes (``unverified``: warn
+    instead of refusing), export and verify it, write the bundle to ``out``; returns the manifest."""
     tracking.configure()
     mv = resolve(alias, version)
     client = mlflow.MlflowClient()
     run = client.get_run(mv.run_id) if mv.run_id else None
     smap = load_signal_map(signals)
+    uri = f"models:/{mv.name}/{mv.version}"
     with tempfile.TemporaryDirectory() as tmp:
-        local = Path(mlflow.artifacts.download_artifacts(artifact_uri=f"models:/{mv.name}/{mv.version}",
-                                                         dst_path=tmp))
-        folders = [p.parent for p in local.rglob(checkpoint.CONFIG) if (p.parent / checkpoint.WEIGHTS).is_file()]
+        local = Path(mlflow.artifacts.download_artifacts(artifact_uri=uri, dst_path=tmp))
+        folders = sorted((p.parent for p in local.rglob(checkpoint.CONFIG)
+                          if (p.parent / checkpoint.WEIGHTS).is_file()),
+                         key=lambda p: len(p.parts))  # the registered policy, not the one kept beside it
         if not folders:
             raise ValueError(f"{mv.name} version {mv.version} holds no policy weights ({checkpoint.WEIGHTS})")
-        policy = checkpoint.load(folders[0])
-        config = checkpoint.read_config(folders[0])
-    provenance = {
-        "registered_model": mv.name, "version": int(mv.version), "aliases": list(mv.aliases),
-        "model_run_id": mv.run_id, "train_policy_run_id": mv.tags.get("train_policy_run_id", mv.run_id),
-        "dynamics_run_id": mv.tags.get("dynamics_run_id", config.get("dynamics_run_id", "")),
-        "dataset_digest": mv.tags.get("dataset_digest", config.get("dataset_digest", "")),
-        "promotion": mv.tags.get("promotion", ""),
-        "git_commit": run.data.tags.get("git_commit", "unknown") if run else "unknown",
-        "pulled_by_commit": tracking.git_commit(),
-    }
-    states = recorded_states(decoded, policy.h, n_states)
-    return write_bundle(policy, out, states, smap.dbc_path, Path(signals), provenance)
+        where = f"{uri}/{folders[0].relative_to(local).as_posix()}"
+        unchecked = None
+        try:
+            check_registered(folders[0], mv, where)
+        except UntracedError as exc:
+            unchecked = allow(exc, unverified)
+        try:
+            policy = checkpoint.load(folders[0])
+            config = checkpoint.read_config(folders[0])
+        except ValueError as exc:  # name the registry's artefact, not the temporary download
+            raise ValueError(str(exc).replace(str(folders[0]), where)) from None
+        provenance = {
+            "registered_model": mv.name, "version": int(mv.version), "aliases": list(mv.aliases),
+            "model_run_id": mv.run_id, "train_policy_run_id": mv.tags.get("train_policy_run_id", mv.run_id),
+            "dynamics_run_id": mv.tags.get("dynamics_run_id", config.get("dynamics_run_id", "")),
+            "dataset_digest": mv.tags.get("dataset_digest", config.get("dataset_digest", "")),
+            "promotion": mv.tags.get("promotion", ""),
+            "git_commit": run.data.tags.get("git_commit", "unknown") if run else "unknown",
+            "pulled_by_commit": tracking.git_commit(),
+            **({"pulled_unverified": unchecked} if unchecked else {}),  # why the weights were not checked
+        }
+        states = recorded_states(decoded, policy.h, n_states)
+        return write_bundle(policy, out, states, smap.dbc_path, Path(signals), provenance,
+                            Registered(mv.name, int(mv.version), folders[0]))

@@ -165,9 +165,10 @@ def _first_fallback_after_start(fb: np.ndarray) -> float | None:
 
 def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (), runtime: str = "onnx",
             log: str | Path | None = None, realtime: bool = False, config: SimConfig | None = None,
-            keep_latency: bool = False) -> dict:
+            keep_latency: bool = False, unverified: bool = False) -> dict:
     """One braking run of ``spec`` with the bundle's controller on a virtual bus; metrics, controller summary,
-    the HCU's fallback time and per-cycle flags (and every cycle's latency, s, with ``keep_latency``)."""
+    the HCU's fallback time and per-cycle flags (and every cycle's latency, s, with ``keep_latency``). The bundle
+    must trace to its registered version unless ``unverified`` (``OnboardController``)."""
     if realtime and any(f.kind in ("controller_dead", "overrun") for f in faults):
         raise ValueError("controller_dead and overrun faults need the stepped rig (not --realtime)")
     channel = f"sil-{uuid.uuid4().hex[:8]}"
@@ -175,7 +176,7 @@ def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (
     ctl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=not realtime)
     ctl = None
     try:
-        ctl = OnboardController(bundle, ctl_bus, runtime=runtime, log=log)
+        ctl = OnboardController(bundle, ctl_bus, runtime=runtime, log=log, unverified=unverified)
 
         def cycle(t: float) -> None:
             ctl.budget_s = 0.0 if any(f.kind == "overrun" and f.active(t) for f in faults) else DT_CONTROL

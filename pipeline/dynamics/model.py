@@ -47,6 +47,7 @@ class ModelConfig:
     worlds: tuple[str, ...] = ()  #: a physics graph's fitted worlds: the training episodes' ids, one world each
     substeps: int = 5  #: a physics graph's sub-steps per 20 ms control step
     surfaces: tuple[str, ...] = ()  #: a physics graph's recorded surface label per world (the manifest's ``surface``)
+    sensor_lag: bool = False  #: a physics graph's speed sensors read late; it carries the car's own speeds
 
     @property
     def physics(self) -> bool:
@@ -63,7 +64,8 @@ class ModelConfig:
         graph = tuple(Node(n["name"], tuple(n["predicts"]), tuple(n["history"]), tuple(n["next_inputs"]),
                            n["action"], _equations(n)) for n in d["graph"])
         return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0),
-                   tuple(d.get("worlds", ())), d.get("substeps", 5), tuple(d.get("surfaces", ())))
+                   tuple(d.get("worlds", ())), d.get("substeps", 5), tuple(d.get("surfaces", ())),
+                   d.get("sensor_lag", False))
 
 
 def _equations(node: dict) -> str:
@@ -122,7 +124,7 @@ class DynamicsModel(nn.Module):
         self.order = topological_order(cfg.graph)
         self.nets = nn.ModuleDict({n.name: ModuleNet(n, cfg) for n in self.order if not n.physics})
         if cfg.physics:
-            self.physics = BrakingPhysics(len(cfg.worlds), cfg.substeps)
+            self.physics = BrakingPhysics(len(cfg.worlds), cfg.substeps, cfg.sensor_lag)
         if cfg.latent:
             self.prior = SequenceGaussian(len(OBS_CHANNELS), cfg)
             self.posterior = SequenceGaussian(len(OBS_CHANNELS) + N_VALVE_CODES * len(WHEELS) + 1, cfg)
@@ -155,6 +157,8 @@ class DynamicsModel(nn.Module):
         state = {name: net.gru(x[..., net.hist_idx])[1][0] for name, net in self.nets.items()}
         if self.cfg.physics:
             state["world"] = self.physics.draw(len(window), generator, window.device)
+            if self.cfg.sensor_lag:
+                state["truth"] = self.physics.initial_truth(window)
         if self.cfg.latent:
             mu, log_std = self.prior(x)
             noise = torch.randn(mu.shape, generator=generator, device=mu.device) if generator is not None else 0.0
@@ -183,6 +187,8 @@ class DynamicsModel(nn.Module):
         for k in ("z", "world"):
             if k in state:
                 out[k] = state[k]
+        if "truth_next" in state:  # the car's own speeds after the step ``predict`` took (``sensor_lag``)
+            out["truth"] = state["truth_next"]
         return out
 
     # --- one step -----------------------------------------------------------------------------------------
@@ -194,6 +200,8 @@ class DynamicsModel(nn.Module):
 
         Returns ``(obs_next, mean, log_std)`` — the next observation (contract units; dynamic variables from
         the model: the mean, or a sample with ``sample``) and the Gaussian over the normalised deltas (B, 15).
+        A physics graph with ``sensor_lag`` puts the car's own speeds after the step in ``state["truth_next"]``;
+        ``advance`` carries them.
         """
         nxt = obs.clone()
         nxt[:, self.driver_idx] = driver_next[:, self.driver_idx]
@@ -208,7 +216,10 @@ class DynamicsModel(nn.Module):
                 cond = torch.cat([cond, state["z"]], dim=-1)
             if node.physics:
                 idx, cols = self.pred_idx[name], self.cols[name]
-                pred, ls = self.physics.equation(node.physics, obs, nxt, u, state.get("world"))
+                pred, ls, truth = self.physics.equation(node.physics, obs, nxt, u, state.get("world"),
+                                                        state.get("truth"))
+                if truth is not None and "truth" in state:
+                    state["truth_next"] = truth  # carried by ``advance``
                 mu = (pred - obs[:, cols] - self.delta_mean[idx]) / self.delta_std[idx]
                 ls = ls.clamp(LOG_STD_MIN, LOG_STD_MAX).expand_as(mu)
             else:

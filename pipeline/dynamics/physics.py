@@ -22,6 +22,13 @@ the normalised tyre force ``f_i = psi_i mu_i(s_i)`` (``psi_i`` the wheel's share
   the turbulent-orifice law ``dp/dt = k dp' / sqrt(|dp'| + p_reg)`` towards the master (no control, code 3: both
   ways; increase, 1: up only), to the accumulator (decrease, 2: ``dp' = -p``) or none (hold, 0), rates per axle.
 
+With ``sensor_lag`` the sensors read late, as a car's do (its ground-speed estimate and wheel-speed sensors are
+filtered and sampled before the bus): the equations carry the car's own speeds as a state of the roll-out
+(``truth``, from ``initial_truth`` at the window's end), and the channels read ``(1 - l) x(t+1) + l x(t)``, a
+fitted lag ``l`` of up to one 20 ms step for the ground speed and one for the wheels. The slip the tyre sees is
+then the car's, not the readings' (under 10 m/s² a 10 ms difference in lag biases the read slip by 0.006 at
+40 km/h and 0.05 at 5 km/h; ``bench/RESULTS.md``, "What the tyre fit gets wrong").
+
 A *world* is the friction seen in one recorded run: ``(mu_left, mu_right)``, one row per training episode,
 fitted with everything else by the model's roll-out likelihood. A model episode draws one recorded world and
 keeps it to its end (``draw``), so from the brake onset the model is one of the surfaces the car has shown, not a
@@ -67,6 +74,7 @@ HYD_INIT = {"gain": 0.03, "preload": 10.0, "p_max": 20.0, "k": (40.0, 5.0, 20.0)
 PSI_LOGIT0 = math.log(INIT["psi_f0"] / (1.0 - INIT["psi_f0"]))  #: the front share's starting logit
 FRONT_SHARE = (0.2, 0.8)  #: bounds of the front axle's share of the weight
 P_REG = 0.05  #: orifice regularisation (MPa): the flow law is smooth at zero pressure difference
+LAG_CHANNELS = [0, 1, 1, 1, 1]  #: the truth state's columns (v, w_fl..w_rr) -> their lag (ground speed, wheels)
 LOG_RANGE = 4.0  #: every fitted gain stays within a factor exp(4) ~ 55 of its starting value
 
 
@@ -79,9 +87,12 @@ def _gain(log_multiple: torch.Tensor) -> torch.Tensor:
 class BrakingPhysics(nn.Module):
     """The physics node: ``worlds`` fitted worlds (one per training episode), ``substeps`` per control step."""
 
-    def __init__(self, worlds: int, substeps: int = 5) -> None:
+    def __init__(self, worlds: int, substeps: int = 5, sensor_lag: bool = False) -> None:
         super().__init__()
         self.substeps = substeps
+        self.sensor_lag = sensor_lag
+        if sensor_lag:  # ground speed, wheel speeds: the logit of the lag's share of a step (0.5 before fitting)
+            self.lag_raw = nn.Parameter(torch.zeros(2))
         # every gain is positive: value = start * exp(parameter), the parameter starts at 0
         self.log_k, self.log_b, self.log_d = (nn.Parameter(torch.zeros(2)) for _ in range(3))
         self.log_c = nn.Parameter(torch.zeros(2))
@@ -125,6 +136,18 @@ class BrakingPhysics(nn.Module):
         pick = torch.randint(len(pool), (n,), generator=generator, device=generator.device).to(device)
         return self.worlds(pool[pick])
 
+    # --- the sensors ---------------------------------------------------------------------------------------
+    def lags(self) -> torch.Tensor:
+        """The fitted lag of the ground speed and of the wheel speeds ``(2,)``, in 20 ms steps (0: none)."""
+        return torch.sigmoid(self.lag_raw) if self.sensor_lag else self.log_c.new_zeros(2)
+
+    def initial_truth(self, window: torch.Tensor) -> torch.Tensor:
+        """The car's own speeds ``(B, 5)`` (v, w_fl..w_rr; m/s) at the end of a window ``(B, h, 18)`` of readings
+        (contract units) that lag by ``lags``: the last reading moved on by its lag times the last change."""
+        cols = [I_V, *I_W]
+        last, prev = window[:, -1, cols], window[:, -2, cols]
+        return (last + self.lags()[LAG_CHANNELS] * (last - prev)).clamp_min(0.0) / KMH_PER_MS
+
     # --- the equations ------------------------------------------------------------------------------------
     def tyre(self, s: torch.Tensor, world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``mu(s)`` and ``dmu/ds`` (>= 0 part) per wheel for slips ``s (B, 4)`` and worlds ``(B, 2)``."""
@@ -135,9 +158,12 @@ class BrakingPhysics(nn.Module):
         mu = mu_side * torch.sign(s) * (1.0 - e - b * m)
         return mu, mu_side * (a * e - b).clamp_min(0.0)
 
-    def forward(self, obs: torch.Tensor, nxt: torch.Tensor, world: torch.Tensor) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, nxt: torch.Tensor, world: torch.Tensor, truth: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
         """``PREDICTS`` at t+1 ``(B, 7)`` (contract units) from the observation at t ``obs (B, 18)``, the
-        pressures and driver inputs already known at t+1 in ``nxt (B, 18)`` and the episodes' worlds ``(B, 2)``."""
+        pressures and driver inputs already known at t+1 in ``nxt (B, 18)`` and the episodes' worlds ``(B, 2)``;
+        and the car's own speeds at t+1 ``(B, 5)`` (m/s). ``truth (B, 5)`` gives them at t (``sensor_lag``);
+        None: the readings at t are taken as the car's."""
         axle = AXLE.to(obs.device)
         k, bgain, d = ((start * _gain(q))[axle] for start, q in ((self.k0, self.log_k), (self.b0, self.log_b),
                                                                     (self.d0, self.log_d)))
@@ -145,7 +171,11 @@ class BrakingPhysics(nn.Module):
         psi_f0 = torch.sigmoid(self.psi_raw[0] + PSI_LOGIT0)
         transfer = INIT["transfer"] * _gain(self.psi_raw[1])
         k_y, k_d, k_s = self.yaw0 * _gain(self.log_yaw)
-        v, w = obs[:, I_V] / KMH_PER_MS, obs[:, I_W] / KMH_PER_MS
+        if truth is None:
+            v, w = obs[:, I_V] / KMH_PER_MS, obs[:, I_W] / KMH_PER_MS
+        else:
+            v, w = truth[:, 0], truth[:, 1:]
+        v_then, w_then = v, w
         ax, r = obs[:, I_AX], obs[:, I_YAW]
         p0, p1, f_acc = obs[:, I_P], nxt[:, I_P], nxt[:, [I_FACC]]
         steer = nxt[:, I_STEER].clone()  # nxt is written further on
@@ -169,18 +199,23 @@ class BrakingPhysics(nn.Module):
             r = (r + dt * (moment + damp * k_s * v * steer)) / (1.0 + dt * damp)
             v = (v + dt * dv).clamp_min(0.0)
             ax = dv
-        return torch.cat([w * KMH_PER_MS, (v * KMH_PER_MS)[:, None], (dv + self.ax_offset)[:, None], r[:, None]], 1)
+        lag_v, lag_w = self.lags()
+        v_read, w_read = (1 - lag_v) * v + lag_v * v_then, (1 - lag_w) * w + lag_w * w_then
+        return (torch.cat([w_read * KMH_PER_MS, (v_read * KMH_PER_MS)[:, None], (dv + self.ax_offset)[:, None],
+                           r[:, None]], 1), torch.cat([v[:, None], w], 1))
 
-    def equation(self, name: str, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor,
-                 world: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def equation(self, name: str, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor, world: torch.Tensor | None,
+                 truth: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """The prediction at t+1 (contract units) of the graph node computed by equations ``name`` (one of
-        ``EQUATIONS``) and the log-std of its normalised one-step deltas."""
+        ``EQUATIONS``), the log-std of its normalised one-step deltas, and the car's own speeds at t+1 (the
+        chassis; None for the hydraulics)."""
         if name == "hydraulics":
-            return self.pressures(obs, nxt, u), self.p_log_std
+            return self.pressures(obs, nxt, u), self.p_log_std, None
         if name == "chassis":
             if world is None:
                 raise ValueError("the chassis equations need each episode's world")
-            return self(obs, nxt, world), self.log_std
+            pred, truth_next = self(obs, nxt, world, truth)
+            return pred, self.log_std, truth_next
         raise ValueError(f"unknown physics equations {name!r}; known: {', '.join(EQUATIONS)}")
 
     def pressures(self, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor) -> torch.Tensor:

@@ -23,23 +23,24 @@ from pipeline.contract import DYNAMIC_CHANNELS
 from pipeline.dynamics.data import EpisodeSet, sample_windows
 from pipeline.dynamics.model import DynamicsModel, gaussian_nll, kl_normal
 from pipeline.dynamics.physics import LOG_RANGE
+from pipeline.schema import param
 
 
 @dataclass(frozen=True)
 class TrainParams:
     """Hyper-parameters of one training run (paper appendix values in the ``paper`` profile)."""
 
-    epochs: int = 30
-    batch: int = 128
-    lr: float = 1e-3
-    m: int = 20  #: longest roll-out horizon (steps)
-    curriculum: float = 0.5  #: share of epochs over which the horizon grows from 1 to m
-    grad_clip: float = 1.0
-    eval_every: int = 2  #: epochs between validation roll-outs
-    patience: int = 6  #: evaluations without improvement before stopping
-    seed: int = 0
-    kl_weight: float = 1.0  #: weight of the latent's KL term (models with ``latent > 0`` only)
-    physics_lr: float = 1e-2  #: Adam step of a physics graph's gains and worlds (log-scale parameters)
+    epochs: int = param(30, ge=1)
+    batch: int = param(128, ge=1)
+    lr: float = param(1e-3, gt=0.0)
+    m: int = param(20, ge=1)  #: longest roll-out horizon (steps)
+    curriculum: float = param(0.5, ge=0.0, le=1.0)  #: share of epochs over which the horizon grows from 1 to m
+    grad_clip: float = param(1.0, gt=0.0)  #: gradient norm clipped to
+    eval_every: int = param(2, ge=1)  #: epochs between validation roll-outs
+    patience: int = param(6, ge=1)  #: evaluations without improvement before stopping
+    seed: int = param(0, ge=0)
+    kl_weight: float = param(1.0, ge=0.0)  #: weight of the latent's KL term (models with ``latent > 0`` only)
+    physics_lr: float = param(1e-2, gt=0.0)  #: Adam step of a physics graph's gains and worlds (log-scale parameters)
 
 
 def horizon(epoch: int, p: TrainParams) -> int:

@@ -20,21 +20,23 @@ from dataclasses import dataclass
 import torch
 
 from pipeline.contract import N_JOINT_ACTIONS, N_VALVE_CODES, WHEELS
-from pipeline.policy.nets import Actor, Critic, joint_log_probs
+from pipeline.policy.nets import NETS, Actor, Critic, joint_log_probs
+from pipeline.schema import param
 
 
 @dataclass(frozen=True)
 class SACParams:
     """Paper appendix values, plus the target-entropy fraction."""
 
-    hidden: tuple[int, ...] = (256, 256)
-    gamma: float = 0.99
-    tau: float = 5e-3
-    lr: float = 3e-4
-    batch: int = 256
-    target_entropy_fraction: float = 0.3
-    init_alpha: float = 0.1
-    net: str = "joint"  #: actor/critic networks, ``nets.NETS``: one MLP over the state, or one shared by the wheels
+    hidden: tuple[int, ...] = param((256, 256), ge=1, min_len=1)  #: widths of the FC layers
+    gamma: float = param(0.99, ge=0.0, lt=1.0)  #: discount per 20 ms step
+    tau: float = param(5e-3, gt=0.0, le=1.0)  #: target network update share
+    lr: float = param(3e-4, gt=0.0)
+    batch: int = param(256, ge=1)
+    target_entropy_fraction: float = param(0.3, ge=0.0, le=1.0)  #: of the uniform policy's entropy
+    init_alpha: float = param(0.1, gt=0.0)
+    #: actor/critic networks, ``nets.NETS``: one MLP over the state, or one shared by the wheels
+    net: str = param("joint", choices=NETS)
 
 
 class SAC(torch.nn.Module):

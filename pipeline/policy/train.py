@@ -22,39 +22,48 @@ from pipeline.contract import SLIP_BAND, WHEELS
 from pipeline.dynamics.data import EpisodeSet
 from pipeline.dynamics.env import ModelEnv
 from pipeline.policy.act import Policy
-from pipeline.policy.augment import augment
+from pipeline.policy.augment import MODES, augment
 from pipeline.policy.buffer import ReplayBuffer
-from pipeline.policy.features import input_scales, state_dim
+from pipeline.policy.decisions import KINDS
+from pipeline.policy.features import SCALES, input_scales, state_dim
 from pipeline.policy.nstep import NStep
 from pipeline.policy.recorded import RecordedTransitions
 from pipeline.policy.reward import Heading, reward_terms
 from pipeline.policy.sac import SAC, SACParams
+from pipeline.schema import param
 
 
 @dataclass(frozen=True)
 class PolicyTrainParams:
     """Roll-out and schedule settings (SAC's own in ``SACParams``)."""
 
-    envs: int = 64
-    iterations: int = 2000  #: environment steps of the whole batch
-    updates_per_iteration: int = 1
-    warmup_iterations: int = 50  #: uniform random actions first
-    buffer: int = 200_000
-    h_max: int = 400
+    envs: int = param(64, ge=1)
+    iterations: int = param(2000, ge=1)  #: environment steps of the whole batch
+    updates_per_iteration: int = param(1, ge=1)
+    warmup_iterations: int = param(50, ge=0)  #: uniform random actions first
+    buffer: int = param(200_000, ge=1)  #: transitions kept
+    h_max: int = param(400, ge=1)  #: steps per model episode
     aug_low_kmh: float = -10.0
     aug_high_kmh: float = 60.0
-    eval_every: int = 250
-    n_step: int = 1  #: rewards summed per critic target (``nstep.py``)
-    recorded_share: float = 0.0  #: share of every SAC batch drawn from the recorded braking steps (``recorded.py``)
-    decisions: str = "valve"  #: what a choice means: ``valve`` codes (paper) or ``slip`` targets (``decisions.py``)
-    aug_mode: str = "shift"  #: speed augmentation: ``shift`` (paper) or slip-preserving ``scale`` (``augment.py``)
-    input_scales: str = "data"  #: policy input normalisation: ``data`` (paper) or ``floored`` (``features.py``)
-    heading_weight: float = 0.0  #: per rad of heading error beyond the tolerance, added to the contract's reward
-    heading_tolerance_deg: float = 0.0  #: heading error the term leaves free (``reward.Heading``)
+    eval_every: int = param(250, ge=1)
+    n_step: int = param(1, ge=1)  #: rewards summed per critic target (``nstep.py``)
+    #: share of every SAC batch drawn from the recorded braking steps (``recorded.py``)
+    recorded_share: float = param(0.0, ge=0.0, lt=1.0)
+    #: what a choice means: ``valve`` codes (paper) or ``slip`` targets (``decisions.py``)
+    decisions: str = param("valve", choices=KINDS)
+    #: speed augmentation: ``shift`` (paper) or slip-preserving ``scale`` (``augment.py``)
+    aug_mode: str = param("shift", choices=MODES)
+    #: policy input normalisation: ``data`` (paper) or ``floored`` (``features.py``)
+    input_scales: str = param("data", choices=SCALES)
+    #: per rad of heading error beyond the tolerance, added to the contract's reward
+    heading_weight: float = param(0.0, ge=0.0)
+    heading_tolerance_deg: float = param(0.0, ge=0.0)  #: heading error the term leaves free (``reward.Heading``)
     heading_input: bool = False  #: the policy also sees that heading error (``features.state_features``)
-    slip_band: tuple[float, float] = SLIP_BAND  #: the slip band of the training reward (contract: 0.1-0.2)
-    decision_steps: int = 1  #: control steps a sampled choice is held in the roll-outs (1: a new one every step)
-    seed: int = 0
+    #: the slip band of the training reward (contract: 0.1-0.2)
+    slip_band: tuple[float, float] = param(SLIP_BAND, ge=0.0, le=1.0, ordered="<")
+    #: control steps a sampled choice is held in the roll-outs (1: a new one every step)
+    decision_steps: int = param(1, ge=1)
+    seed: int = param(0, ge=0)
 
     def check_recorded(self) -> None:
         """Raise unless recorded transitions (``recorded_share > 0``) can mix with these roll-outs."""

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.names import CONTROLLER_NAMES, SCENARIO_NAMES, TRACK_NAMES
+from pipeline.schema import FOLDER_NAME, param
 from pipeline.sim.scenarios import HIL_RIG, TEST_TRACK, EpisodeSpec, Track, make_episode, scenario
 
 TRACKS: dict[str, Track] = {"test_track": TEST_TRACK, "hil_rig": HIL_RIG}
@@ -21,18 +23,19 @@ TRACKS: dict[str, Track] = {"test_track": TEST_TRACK, "hil_rig": HIL_RIG}
 class CampaignParams:
     """What a campaign varies (speeds km/h, forces N, times s)."""
 
-    name: str = "paper36"
-    controllers: tuple[str, ...] = ("rule", "random")
-    scenarios: tuple[str, ...] = ("high_adhesion_straight", "low_adhesion_straight", "split_friction_straight")
-    runs_per_cell: int = 6
-    val_runs_per_cell: int = 1
-    speed_kmh: float = 40.0
-    speed_jitter_kmh: float = 1.5
-    pedal_force_n: tuple[float, float] = (420.0, 560.0)
-    mu_scale: tuple[float, float] = (0.95, 1.05)
-    pre_roll_s: tuple[float, float] = (0.8, 1.2)
-    track: str = "test_track"
-    seed: int = 0
+    name: str = param("paper36", pattern=FOLDER_NAME, describe="a folder name under data/raw (no path)")
+    controllers: tuple[str, ...] = param(("rule", "random"), choices=CONTROLLER_NAMES, min_len=1)
+    scenarios: tuple[str, ...] = param(("high_adhesion_straight", "low_adhesion_straight", "split_friction_straight"),
+                                       choices=SCENARIO_NAMES, min_len=1)
+    runs_per_cell: int = param(6, ge=1)
+    val_runs_per_cell: int = param(1, ge=0)  #: of them validation (fewer than ``runs_per_cell``)
+    speed_kmh: float = param(40.0, gt=0.0)
+    speed_jitter_kmh: float = param(1.5, ge=0.0)  #: uniform +- around ``speed_kmh``
+    pedal_force_n: tuple[float, float] = param((420.0, 560.0), gt=0.0, ordered="<=")
+    mu_scale: tuple[float, float] = param((0.95, 1.05), gt=0.0, ordered="<=")
+    pre_roll_s: tuple[float, float] = param((0.8, 1.2), ge=0.0, ordered="<=")  #: cruising before brake onset
+    track: str = param("test_track", choices=TRACK_NAMES)
+    seed: int = param(0, ge=0)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ import mlflow
 import numpy as np
 from tqdm import tqdm
 
-from pipeline import tracking
+from pipeline import recovery, tracking
 from pipeline.canbus.dbc import file_sha256, load_dbc
 from pipeline.canbus.encode import BusFaults
 from pipeline.canbus.recorder import record_run, run_sheet
@@ -44,26 +44,29 @@ def run(params_path: str | Path = "params.yaml", out_root: str | Path = "data/ra
     out = Path(out_root) / cfg.campaign.name
     dbc_sha = file_sha256(smap.dbc_path)
     sheets, metrics = [], []
-    with atomic_dir(out) as tmp, tqdm(total=len(plans), desc="collect", unit="run") as bar:
-        for controller in cfg.campaign.controllers:
-            batch = [p for p in plans if p.controller == controller]
-            trace = run_episodes([p.spec for p in batch], make_controller(controller), sim_cfg)
-            for i, plan in enumerate(batch):
-                n = plans.index(plan)
-                faults = BusFaults(cfg.fault_drop, cfg.fault_bad_checksum, seed=plan.spec.seed)
-                sheet = run_sheet(trace, i, run_id=plan.run_id, split=plan.split, campaign=cfg.campaign.name,
-                                  track=cfg.campaign.track, dbc=smap.dbc_path.name, dbc_sha256=dbc_sha)
-                sheets.append(record_run(trace, i, tmp / f"{plan.run_id}.{cfg.log_format}", db, smap, sheet,
-                                         t0 + n * RUN_SPACING_S, faults))
-                metrics.append((plan, trace.metrics(i)))
-                bar.update()
-        summary = summarise(cfg.campaign.name, sheets, metrics)
-        write_json(tmp / "campaign.json", summary)
-    write_json(metrics_path, summary["metrics"])
-    with tracking.stage_run("collect", {"collect": params.get("collect", {})}, tags={"campaign": cfg.campaign.name}):
-        mlflow.log_metrics(summary["metrics"])
-        for sheet_file in sorted(out.glob("*.json")):
-            mlflow.log_artifact(str(sheet_file), artifact_path="run_sheets")
+    with recovery.claim(out, metrics_path):  # cleans what a killed collect left, holds the folders while it runs
+        with atomic_dir(out, marker="campaign.json") as tmp, \
+                tqdm(total=len(plans), desc="collect", unit="run") as bar:
+            for controller in cfg.campaign.controllers:
+                batch = [p for p in plans if p.controller == controller]
+                trace = run_episodes([p.spec for p in batch], make_controller(controller), sim_cfg)
+                for i, plan in enumerate(batch):
+                    n = plans.index(plan)
+                    faults = BusFaults(cfg.fault_drop, cfg.fault_bad_checksum, seed=plan.spec.seed)
+                    sheet = run_sheet(trace, i, run_id=plan.run_id, split=plan.split, campaign=cfg.campaign.name,
+                                      track=cfg.campaign.track, dbc=smap.dbc_path.name, dbc_sha256=dbc_sha)
+                    sheets.append(record_run(trace, i, tmp / f"{plan.run_id}.{cfg.log_format}", db, smap, sheet,
+                                             t0 + n * RUN_SPACING_S, faults))
+                    metrics.append((plan, trace.metrics(i)))
+                    bar.update()
+            summary = summarise(cfg.campaign.name, sheets, metrics)
+            write_json(tmp / "campaign.json", summary)
+        write_json(metrics_path, summary["metrics"])
+        with tracking.stage_run("collect", {"collect": params.get("collect", {})},
+                                tags={"campaign": cfg.campaign.name}):
+            mlflow.log_metrics(summary["metrics"])
+            for sheet_file in sorted(out.glob("*.json")):
+                mlflow.log_artifact(str(sheet_file), artifact_path="run_sheets")
     return summary
 
 

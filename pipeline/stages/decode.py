@@ -8,16 +8,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pipeline import recovery
 from pipeline.canbus.build import BuildResult, build_dataset
 from pipeline.canbus.corpus import find_logs
 from pipeline.config import DecodeConfig
 from pipeline.dataset import MANIFEST
-from pipeline.fileio import write_json
+from pipeline.fileio import check_apart, write_json
 
 
+@recovery.claims("out", "metrics_path")
 def run(inputs: list[str | Path], cfg: DecodeConfig, out: str | Path, metrics_path: str | Path | None = None,
-        track: bool = True, params_logged: dict | None = None) -> BuildResult:
-    """Decode every log under ``inputs`` into ``out``; returns the build result.
+        track: bool = True, params_logged: dict | None = None, force: bool = False) -> BuildResult:
+    """Decode every log under ``inputs`` into ``out``; returns the build result. ``out`` may not be, hold or lie
+    inside an input; an existing ``out`` that is not a decoded dataset is replaced only with ``force``.
 
     ``cfg.extra_campaigns`` adds campaign folders beside the first input (``data/raw/<name>``: the iteration
     loop's evaluation campaigns). Log paths in the manifest are relative to the folders' common parent."""
@@ -29,11 +32,12 @@ def run(inputs: list[str | Path], cfg: DecodeConfig, out: str | Path, metrics_pa
                                     "with `reinvbc iterate`, or `dvc pull` it)")
         if folder not in inputs:
             inputs.append(folder)
+    check_apart(out, inputs)
     logs = find_logs(inputs)
     parents = {i.parent for i in inputs}
     root = parents.pop() if len(parents) == 1 and all(i.is_dir() for i in inputs) else None
     result = build_dataset(logs, out, cfg.signals, cfg.dbc, cfg.params, workers=cfg.workers,
-                           val_share=cfg.val_share, strict=cfg.strict, root=root)
+                           val_share=cfg.val_share, strict=cfg.strict, root=root, force=force)
     counts = result.counts()
     if metrics_path:
         write_json(metrics_path, counts)

@@ -16,12 +16,12 @@ Outputs ``data/eval/``:
 
 ``metrics/evaluate.json`` has one key per suite x scenario x controller x metric, and the gap and robustness
 keys. One MLflow run tagged with the policy version and the training runs; the evaluated version gets alias
-``challenger``, and ``champion`` only when :func:`pipeline.evaluate.promote.decide` says so.
+``challenger``, and ``champion`` only when :func:`pipeline.evaluate.promote.decide` says so. The version is the
+one registered with the policy's weights (:func:`pipeline.stages.train_policy.registered`).
 """
 
 from __future__ import annotations
 
-import json
 import statistics
 from pathlib import Path
 
@@ -29,7 +29,7 @@ import mlflow
 import numpy as np
 from tqdm import tqdm
 
-from pipeline import tracking
+from pipeline import recovery, tracking
 from pipeline.canbus.build import decode_context
 from pipeline.config import evaluate_config, load_params
 from pipeline.contract import DT_CONTROL, OBS_CHANNELS
@@ -50,7 +50,7 @@ from pipeline.plots import braking_figure, suite_bars
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy, PolicyController, rollout_act
 from pipeline.sim.controllers import make_controller
-from pipeline.stages.train_policy import REGISTERED_MODEL, REGISTRY_FILE
+from pipeline.stages.train_policy import REGISTERED_MODEL, registered
 
 CONTROLLERS = ("policy", "abs", "rule", "no_control")
 PLOTTED = ("policy", "abs")  #: controllers with time-series plots
@@ -62,6 +62,7 @@ MODEL_GAP_DRAWS = 4  #: roll-outs per car run of a model that draws per episode 
 MODEL_GAP_REFERENCES = ("abs", "rule")  #: controllers also compared model vs car, in distribution, from the onset
 
 
+@recovery.claims("out", "metrics_path")
 def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/policy",
         out: str | Path = "data/eval", metrics_path: str | Path = "metrics/evaluate.json",
         paper_tables: str | Path | None = None, dynamics: str | Path = "data/dynamics",
@@ -69,8 +70,7 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
     params = load_params(params_path)
     cfg = evaluate_config(params)
     policy = checkpoint.load(policy_dir)
-    reg_file = Path(policy_dir) / REGISTRY_FILE  # absent: a policy folder of a bench run, never registered
-    reg = json.loads(reg_file.read_text()) if reg_file.is_file() else None
+    reg = registered(policy_dir)
     paper = read_paper(paper_tables) if paper_tables and Path(paper_tables).is_file() else {}
     main = platform(cfg.track)
 
@@ -104,7 +104,7 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
              "dynamics_run_id": reg.get("dynamics_run_id", ""), "dataset_digest": reg.get("dataset_digest", "")}
             if reg else {"policy_version": "unregistered", "policy_dir": str(policy_dir)})
     with tracking.stage_run("evaluate", {"evaluate": params.get("evaluate", {})}, tags=tags), \
-            atomic_dir(out) as tmp:
+            atomic_dir(out, marker="promotion.json") as tmp:
         flat = _write_suites(tmp, suites, paper)
         verdict = Bar(cfg.max_deviation_deg).verdict(*(suites[n].results for n in (IN_DIST.name, OUT_OF_DIST.name)))
         write_text(tmp / "bar.md", "\n\n".join(f"## {n}\n\n" + bar_markdown(suites[n].results, CONTROLLERS,

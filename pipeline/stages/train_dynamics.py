@@ -5,6 +5,8 @@ Outputs ``data/dynamics/`` (``model.pt`` + ``config.json``, ``validation.json``/
 from the brake onset, ``closed_loop.py`` — ``horizon_errors.csv``,
 roll-out figures, the causal-graph figure), ``metrics/dynamics.json``; one MLflow run with parameters, per-epoch
 losses, validation metrics, figures and the model as an MLflow pyfunc model (weights as artefacts, no pickle).
+The outputs hold no run id: the run is found by the weights' hash (tag ``weights_sha256``), so the same inputs
+and seed give the same files.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import mlflow
 import numpy as np
 import torch
 
-from pipeline import tracking
+from pipeline import recovery, tracking
+from pipeline.canbus.dbc import file_sha256
 from pipeline.config import dynamics_config, load_params
 from pipeline.dataset import dataset_digest, read_manifest
 from pipeline.dynamics import checkpoint
@@ -34,6 +37,7 @@ from pipeline.fileio import atomic_dir, write_json, write_text
 MODELS = ("causal_gru", "gru_one_step", "mlp_ensemble")
 
 
+@recovery.claims("out", "metrics_path")
 def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/decoded",
         out: str | Path = "data/dynamics", metrics_path: str | Path = "metrics/dynamics.json") -> dict:
     params = load_params(params_path)
@@ -47,7 +51,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     surfaces = manifest.set_index("episode_id")["surface"].reindex(list(train_eps.ids)).fillna("").astype(str)
     mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, GRAPHS[cfg.graph], cfg.latent,
                        tuple(train_eps.ids) if physics else (), cfg.substeps,
-                       tuple(surfaces) if physics else ())
+                       tuple(surfaces) if physics else (), physics and cfg.sensor_lag)
     gru = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)  # the one-step baseline's
     digest = dataset_digest(manifest)
 
@@ -60,7 +64,8 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         return metrics(replay(model), val_eps, cfg.h, norm.obs_std)["normalised_rmse@full"]
 
     with tracking.stage_run("train_dynamics", {"dynamics": params.get("dynamics", {})},
-                            tags={"dataset_digest": digest, "device": device}) as run, atomic_dir(out) as tmp:
+                            tags={"dataset_digest": digest, "device": device}), \
+            atomic_dir(out, marker=checkpoint.WEIGHTS) as tmp:
         def log(prefix):
             return lambda epoch, rec: mlflow.log_metrics(
                 {f"{prefix}.{k}": v for k, v in rec.items() if k != "epoch"}, step=epoch)
@@ -89,9 +94,8 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
                                  f"{val_eps.ids[e]}: model roll-out (orange) vs recorded (blue)")
         loop = rule_by_surface(ours, val_eps, manifest, cfg.h, device=device)
         results["causal_gru"] |= {f"closed_loop.{k}": v for k, v in loop.items()}
-        checkpoint.save(ours, tmp, {"dataset_digest": digest, "mlflow_run_id": run.info.run_id,
-                                    "val_episodes": val_eps.ids,
-                                    "history": history})
+        checkpoint.save(ours, tmp, {"dataset_digest": digest, "val_episodes": val_eps.ids, "history": history})
+        mlflow.set_tag(tracking.WEIGHTS_TAG, file_sha256(tmp / checkpoint.WEIGHTS))
         write_json(tmp / "validation.json", results)
         write_text(tmp / "validation.md", comparison_table(results))
         _write_curves(tmp / "horizon_errors.csv", curves)

@@ -8,7 +8,10 @@ model return (or, for ``output: model``, by check score) in ``by_model_return/``
 ``checks.json``/``checks.md`` (the selected policy and the baselines scored in the simulator and in the model,
 from the same starts) — and ``metrics/policy.json``. One MLflow run with a nested
 run per seed (per-window losses, temperature, entropy, reward terms, simulator checks), the selected policy as an
-MLflow pyfunc model registered as a new version of ``reinvbc-policy``.
+MLflow pyfunc model registered as a new version of ``reinvbc-policy`` — unless a version with the same files
+exists (tags ``weights_sha256``, ``config_sha256``): then the stage names that one. The outputs hold no run id or
+version: the dynamics model is named by its weights' hash (``dynamics_sha256``), and ``evaluate`` finds the
+registered version by the policy's (the same inputs and seeds give the same files; nothing downstream reruns).
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ import mlflow
 import numpy as np
 import torch
 
-from pipeline import tracking
+from pipeline import recovery, tracking
+from pipeline.canbus.dbc import file_sha256
 from pipeline.config import load_params, policy_config
 from pipeline.dataset import dataset_digest, read_manifest
 from pipeline.dynamics import checkpoint as dyn_checkpoint
@@ -40,7 +44,6 @@ from pipeline.policy.train import train_policy
 from pipeline.sim.controllers import make_controller
 
 REGISTERED_MODEL = "reinvbc-policy"
-REGISTRY_FILE = "registry.json"  #: in data/policy: which registered version the folder holds
 BASELINES = ("rule", "no_control", "abs")
 MODEL_CHECK_EPISODES = 256  #: model episodes per controller in the model-vs-simulator ranking
 #: fixed model start windows on which every window's deterministic policy is scored (``model.*`` in the curves):
@@ -51,6 +54,7 @@ MODEL_WINDOW_EPISODES = 128
 BY = {"sim": "sim_check", "bar": "abs_bar", "model": "model_return"}
 
 
+@recovery.claims("out", "metrics_path")
 def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/decoded",
         dynamics: str | Path = "data/dynamics", out: str | Path = "data/policy",
         metrics_path: str | Path = "metrics/policy.json") -> dict:
@@ -59,13 +63,13 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     torch.set_num_threads(cfg.threads)
     device = cfg.resolved_device()
     model = dyn_checkpoint.load(dynamics, device)
-    dyn_doc = json.loads((Path(dynamics) / dyn_checkpoint.CONFIG).read_text())
     train_eps = load_split(decoded, "train")
     digest = dataset_digest(read_manifest(decoded))
     norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
     check = SimCheck.of(cfg)
     baselines = {name: check.baseline(name) for name in BASELINES}
-    provenance = {"dataset_digest": digest, "dynamics_run_id": dyn_doc.get("mlflow_run_id", "unknown")}
+    provenance = {"dataset_digest": digest, "dynamics_sha256": file_sha256(Path(dynamics) / dyn_checkpoint.WEIGHTS)}
+    links = {**provenance, "dynamics_run_id": _dynamics_run(dynamics, provenance["dynamics_sha256"])}  # MLflow only
     # the same starts for every window and seed; an env of its own, so that scoring leaves training's draws alone
     window_env = ModelEnv(model, train_eps, model.cfg.h, MODEL_WINDOW_EPISODES, cfg.train.h_max, seed=0,
                           device=device, braking_starts=True)
@@ -81,12 +85,12 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
                                                               cfg.wheelbase_m)
 
     with tracking.stage_run("train_policy", {"policy": params.get("policy", {})},
-                            tags={**provenance, "device": device}) as parent, atomic_dir(out) as tmp:
+                            tags={**links, "device": device}) as parent, \
+            atomic_dir(out, marker=checkpoint.WEIGHTS) as tmp:
         rows, best = [], {}
         for seed in cfg.seeds:
-            with mlflow.start_run(run_name=f"train_policy.seed{seed}", nested=True,
-                                  experiment_id=parent.info.experiment_id):
-                mlflow.set_tags({"stage": "train_policy", "seed": str(seed), **provenance})
+            with tracking.nested_run(f"train_policy.seed{seed}", parent,
+                                     {"stage": "train_policy", "seed": str(seed), **links}):
                 env = ModelEnv(model, train_eps, model.cfg.h, cfg.train.envs, cfg.train.h_max, sample=cfg.model_sample,
                                seed=seed, device=device, braking_starts=True)
                 tracker = BestTracker()
@@ -126,13 +130,37 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         mlflow.log_metrics({f"baseline.{k}": v for k, v in result.items() if k.startswith(BASELINES)})
         for f in ("learning_curves.csv", "learning_curves.png", "checks.json", "checks.md", "config.json"):
             mlflow.log_artifact(str(tmp / f))
-        version = log_and_register(tmp, final, {**provenance, "selected_by": cfg.output,
-                                               "train_policy_run_id": parent.info.run_id})
+        digests = checkpoint.digests(tmp)
+        same = tracking.find_version(REGISTERED_MODEL, digests)  # these very files, registered by an earlier run
+        version = int(same.version) if same else log_and_register(
+            tmp, final, {**links, "selected_by": cfg.output, "train_policy_run_id": parent.info.run_id})
+        mlflow.set_tags({**digests, "registered_version": str(version),
+                         "registered_by_run": same.run_id if same else parent.info.run_id})
         result["policy.registered_version"] = float(version)
-        write_json(tmp / REGISTRY_FILE, {"name": REGISTERED_MODEL, "version": version,
-                                         "run_id": parent.info.run_id, **provenance})
     write_json(metrics_path, result)
     return result
+
+
+def registered(policy_dir: str | Path) -> dict | None:
+    """The version of ``reinvbc-policy`` registered with the files in ``policy_dir`` (by the hashes of its weights
+    and config, ``checkpoint.digests``) and the runs behind it, or None for a folder never registered (a bench
+    run's)."""
+    tracking.configure()
+    mv = tracking.find_version(REGISTERED_MODEL, checkpoint.digests(policy_dir))
+    return None if mv is None else {
+        "version": int(mv.version), "run_id": mv.tags.get("train_policy_run_id", mv.run_id),
+        "dynamics_run_id": mv.tags.get("dynamics_run_id", ""), "dataset_digest": mv.tags.get("dataset_digest", "")}
+
+
+def _dynamics_run(dynamics: str | Path, weights: str) -> str:
+    """The id of the ``train_dynamics`` run that wrote these weights (its ``weights_sha256`` tag); a folder written
+    before the tag existed names it in its config; ``unknown`` when neither says."""
+    tracking.configure()
+    found = tracking.find_run("train_dynamics", tracking.WEIGHTS_TAG, weights)
+    if found is None:
+        doc = json.loads((Path(dynamics) / dyn_checkpoint.CONFIG).read_text())
+        found = doc.get("mlflow_run_id", "unknown")
+    return found
 
 
 class BestTracker:
@@ -200,20 +228,20 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
 
 
 def log_and_register(folder: Path, policy: Policy, tags: dict[str, str]) -> int:
-    """Log the policy as a pyfunc model from code with a tensor signature; register a new version."""
+    """Log the policy as a pyfunc model from code with a tensor signature; register a new version, created with
+    ``tags`` and the SHA-256 of its ``policy.pt`` and ``config.json`` (``checkpoint.digests``: what ``reinvbc pull``
+    and the bundles are checked against, ``deploy/anchor.py``)."""
     from mlflow.models import infer_signature
 
     example = np.zeros((1, policy.h, 18), np.float32)
     signature = infer_signature({"window": example}, np.zeros((1, 4), np.int64))
     code = Path(__file__).resolve().parents[1] / "policy" / "mlflow_model.py"
+    digests = checkpoint.digests(folder)  # of the files as logged: a copy altered later no longer matches
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         info = mlflow.pyfunc.log_model(name="policy", python_model=str(code),
                                        artifacts={"policy_dir": str(folder)}, signature=signature,
-                                       pip_requirements=["torch==2.13.0", "numpy"],
-                                       registered_model_name=REGISTERED_MODEL)
-    client = mlflow.MlflowClient()
-    version = int(info.registered_model_version)
-    for k, v in tags.items():
-        client.set_model_version_tag(REGISTERED_MODEL, str(version), k, str(v))
-    return version
+                                       pip_requirements=["torch==2.13.0", "numpy"])
+    mv = mlflow.register_model(info.model_uri, REGISTERED_MODEL,
+                               tags={**{k: str(v) for k, v in tags.items()}, **digests})
+    return int(mv.version)

@@ -151,5 +151,5 @@ def test_params_decode_segment_selects_the_mode_and_rejects_others():
     assert decode_config({"decode": {"segment": "whole", "min_segment_s": 2.5}}).params == DecodeParams(
         segment="whole", min_segment_s=2.5)
     assert decode_config({"decode": {}}).params.segment == "applications"
-    with pytest.raises(ValueError, match="decode.segment must be one of applications, whole, not 'drive'"):
+    with pytest.raises(ValueError, match="decode.segment = 'drive': must be one of applications, whole"):
         decode_config({"decode": {"segment": "drive"}})

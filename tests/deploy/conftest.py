@@ -1,16 +1,23 @@
-"""A small real policy (h = 20, normalised on recorded data) and its verified bundle, shared by the deploy tests."""
+"""A small real policy (h = 20, normalised on recorded data), registered in a real MLflow registry (sqlite in a temp
+dir) and pulled from it into a verified bundle, shared by the deploy tests."""
 
+import shutil
+from pathlib import Path
+
+import mlflow
 import numpy as np
 import pytest
 import torch
 
+from pipeline import tracking
 from pipeline.contract import OBS_CHANNELS, WHEELS
-from pipeline.deploy.bundle import write_bundle
-from pipeline.deploy.pull import recorded_states
+from pipeline.deploy.pull import pull, recorded_states
+from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy
 from pipeline.policy.features import PER_STEP, state_dim
 from pipeline.policy.nets import Actor
-from tests.conftest import DBC, SIGNALS
+from pipeline.stages.train_policy import log_and_register
+from tests.conftest import SIGNALS
 
 H = 20
 
@@ -68,11 +75,57 @@ def states(dataset, episodes):
     return recorded_states(dataset, H, 2000)
 
 
+_TEMPLATE: list[Path] = []  #: an empty, initialised MLflow store, made once per session
+
+
+def fresh_store(root: Path, tmp_path_factory) -> Path:
+    """``root`` with an empty MLflow store (``mlflow.db``), a copy of one initialised once per session (creating
+    its tables takes several seconds)."""
+    if not _TEMPLATE:
+        db = tmp_path_factory.mktemp("mlflow_template") / "mlflow.db"
+        mlflow.MlflowClient(tracking_uri=f"sqlite:///{db}").search_experiments()
+        _TEMPLATE.append(db)
+    shutil.copy(_TEMPLATE[0], root / "mlflow.db")
+    return root
+
+
+@pytest.fixture
+def mlflow_home(tmp_path, monkeypatch, tmp_path_factory) -> Path:
+    """``tests/conftest.py``'s temporary MLflow root, its store copied from the session's template."""
+    monkeypatch.setenv("REINVBC_HOME", str(tmp_path))
+    return fresh_store(tmp_path, tmp_path_factory)
+
+
+def register(root: Path, policy: Policy, hidden: tuple[int, ...] = (8, 8)) -> int:
+    """``policy`` saved under ``root`` and registered as a new version of ``reinvbc-policy`` in the MLflow store at
+    ``root``, as ``train_policy`` registers (``log_and_register``: the weights' hashes as version tags)."""
+    folder = checkpoint.save(policy, root / "policy", hidden, {"dataset_digest": "abc"})
+    with tracking.stage_run("train_policy", {}, root=root):
+        return log_and_register(folder, policy, {"dynamics_run_id": "dyn123", "dataset_digest": "abc"})
+
+
 @pytest.fixture(scope="session")
-def bundle(tmp_path_factory, policy, states):
-    out = tmp_path_factory.mktemp("bundle") / "b"
-    write_bundle(policy, out, states, DBC, SIGNALS, {"version": 0, "note": "test"})
-    return out
+def registry(tmp_path_factory, policy, dataset, states) -> Path:
+    """The root of a registry holding the slip-band policy, and ``root/bundle`` pulled from it (on ``states``)."""
+    root = fresh_store(tmp_path_factory.mktemp("registry"), tmp_path_factory)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("REINVBC_HOME", str(root))
+        version = register(root, policy)
+        pull(root / "bundle", None, version, dataset, SIGNALS, len(states))
+    return root
+
+
+@pytest.fixture(scope="session")
+def bundle(registry) -> Path:
+    return registry / "bundle"
+
+
+@pytest.fixture(autouse=True)
+def _trace_to_the_registry(request, monkeypatch):
+    """A test of the pulled bundle runs where its registry is (``REINVBC_HOME``), as `reinvbc control` in the
+    project's folder does: the controller traces the bundle to its registered version."""
+    if "bundle" in request.fixturenames:
+        monkeypatch.setenv("REINVBC_HOME", str(request.getfixturevalue("registry")))
 
 
 def window_batch(n=5, seed=0):

@@ -20,7 +20,8 @@ def test_bundle_holds_both_exports_verified_on_recorded_states(bundle, policy, s
     for v in m["verification"]:
         assert v["ok"] and v["n_states"] == len(states) == 2000 and v["code_agreement"] == 1.0
         assert v["max_logit_diff"] <= LOGIT_TOLERANCE and v["n_ties"] >= 0
-    assert m["provenance"]["note"] == "test"
+    assert m["provenance"]["version"] == m["registered"]["version"] == 1 and m["provenance"]["dataset_digest"] == "abc"
+    assert {"registered/policy.pt", "registered/config.json"} <= set(m["sha256"])
 
 
 @pytest.mark.parametrize("runtime", ["onnx", "torchscript"])

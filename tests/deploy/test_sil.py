@@ -9,6 +9,7 @@ import pytest
 
 from pipeline.canbus.build import decode_context
 from pipeline.contract import ACTION_CHANNELS, OBS_CHANNELS
+from pipeline.deploy.anchor import UnverifiedBundleWarning
 from pipeline.deploy.bundle import write_bundle
 from pipeline.deploy.frames import COMMAND_MESSAGE, MODE_ACTIVE, MODE_SIGNAL, LiveDecoder
 from pipeline.deploy.sil import Fault, run_sil
@@ -70,7 +71,8 @@ def test_a_slip_yaw_bundle_on_the_car_integrates_the_heading_error_as_the_policy
     m = write_bundle(pol, bundle, states, DBC, SIGNALS, {})
     assert not pol.heading and "heading" in m["inputs"]  # only the yaw guard takes it
     spec = make_episode("split_friction_straight", 55.0, seed=21000)
-    res = run_sil(bundle, spec, log=tmp_path / "ctl.blf")
+    with pytest.warns(UnverifiedBundleWarning, match="names no registered model"):  # written here, not registered
+        res = run_sil(bundle, spec, log=tmp_path / "ctl.blf", unverified=True)
     ref = PolicyController(pol)
     ref.reset(np.zeros(1))
     active = heading_matters = 0

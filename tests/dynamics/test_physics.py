@@ -38,7 +38,7 @@ def _world(mu=(1.0, 1.0), n=1):
 def test_released_brakes_decelerate_the_car_by_its_resistance_only(no_grad):
     ph = BrakingPhysics(worlds=1)
     obs = _obs(40.0)
-    out = ph(obs, obs.clone(), _world())
+    out, _ = ph(obs, obs.clone(), _world())
     v1, ax = out[0, PREDICTS.index("v")], out[0, PREDICTS.index("ax")]
     c0, c2 = INIT["c0"], INIT["c2"]
     resist = c0 + c2 * (40 / 3.6) ** 2
@@ -54,7 +54,7 @@ def test_a_locked_wheel_slides_below_the_friction_peak_and_cannot_turn_backwards
     for _ in range(30):  # 0.6 s at 15 MPa on every wheel
         nxt = obs.clone()
         nxt[:, I_P] = 15.0
-        out = ph(obs, nxt, world)
+        out, _ = ph(obs, nxt, world)
         obs = nxt
         obs[:, I_W], obs[:, I_V], obs[:, I_AX] = out[:, :4], out[:, 4], out[:, 5]
     assert (obs[0, I_W] == 0.0).all()  # locked, not negative
@@ -70,13 +70,13 @@ def test_a_lower_friction_world_brakes_less_and_split_friction_turns_the_car_to_
     ph = BrakingPhysics(worlds=1)
     obs = _obs(40.0, p=2.0, wheel=[38.0] * 4)  # slip 0.05 on every wheel
     nxt = obs.clone()
-    high, low = ph(obs, nxt, _world((1.0, 1.0))), ph(obs, nxt, _world((0.3, 0.3)))
+    high, low = ph(obs, nxt, _world((1.0, 1.0)))[0], ph(obs, nxt, _world((0.3, 0.3)))[0]
     assert float(low[0, 5]) > float(high[0, 5])  # ax: less deceleration on the lower-friction world
-    split = ph(obs, nxt, _world((1.0, 0.3)))
+    split = ph(obs, nxt, _world((1.0, 0.3)))[0]
     assert float(split[0, 0]) > float(split[0, 1])  # the left wheel is held at speed by more tyre force
     yaw = PREDICTS.index("yaw_rate")
     assert float(high[0, yaw]) == 0.0 and float(split[0, yaw]) > 0.0  # the high-friction left side turns it left
-    mirrored = ph(obs, nxt, _world((0.3, 1.0)))
+    mirrored = ph(obs, nxt, _world((0.3, 1.0)))[0]
     assert float(mirrored[0, yaw]) == pytest.approx(-float(split[0, yaw]))
 
 
@@ -142,6 +142,33 @@ def test_a_physics_graph_model_rolls_out_saves_and_loads(tmp_path, no_grad):
     assert torch.allclose(again, ref)
 
 
+def test_late_sensors_read_the_car_behind_and_the_roll_out_carries_the_car_itself(no_grad):
+    """With ``sensor_lag`` the tyre sees the car's own slip and the channels read it late: at a lag of one step
+    the speed read at t+1 is the car's at t; a roll-out carries the car's speeds step to step (``truth``), and
+    a model without the lag reads the car as it is."""
+    ph = BrakingPhysics(worlds=1, sensor_lag=True)
+    ph.lag_raw.copy_(torch.tensor([30.0, 0.0]))  # ground speed one whole step late, wheels half a step
+    assert torch.allclose(ph.lags(), torch.tensor([1.0, 0.5]))
+    obs = _obs(40.0, p=8.0, wheel=[36.0] * 4)
+    truth = torch.tensor([[40.0, 36.0, 36.0, 36.0, 36.0]]) / 3.6
+    out, after = ph(obs, obs.clone(), _world(), truth)
+    v_read, w_read = out[0, PREDICTS.index("v")], out[0, :4]
+    assert float(v_read) == pytest.approx(40.0, abs=1e-4) and float(after[0, 0]) * 3.6 < 40.0 - 0.1  # braking
+    assert torch.allclose(w_read, (after[0, 1:] * 3.6 + 36.0) / 2)  # halfway between then and now
+    window = torch.stack([_obs(40.4, wheel=[40.2] * 4)[0], _obs(40.0, wheel=[40.0] * 4)[0]])[None]
+    start = ph.initial_truth(window) * 3.6  # readings falling by 0.4 / 0.2 km/h a step: the car is ahead of them
+    assert torch.allclose(start, torch.tensor([[39.6, 39.9, 39.9, 39.9, 39.9]]), atol=1e-4)
+    assert torch.equal(BrakingPhysics(worlds=1).lags(), torch.zeros(2))
+    cfg = ModelConfig(h=4, hidden=8, fc=(8,), graph=PHYSICS_GRAPH, worlds=("a",), sensor_lag=True)
+    model = DynamicsModel(cfg).eval()
+    window = _obs(30.0, p=6.0, wheel=[27.0] * 4)[:, None].repeat(1, 4, 1)
+    state = model.warm_up(window, generator=torch.Generator().manual_seed(0))
+    nxt = model.predict(state, window[:, -1], torch.full((1, 4), 3), window[:, -1])[0]
+    carried = model.advance(state, nxt)
+    assert set(carried) == {"body", "world", "truth"} and torch.equal(carried["truth"], state["truth_next"])
+    assert ModelConfig.from_json(cfg.to_json()).sensor_lag
+
+
 def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(dataset, episodes, norm, seeded):
     """Fitted on the small dataset (asphalt rule, asphalt random, wet-basalt random), both asphalt runs' worlds
     carry more friction than the basalt run's; a surface's closed loop draws only its own runs' worlds, and a run
@@ -193,19 +220,20 @@ def test_the_stage_trains_validates_and_saves_a_physics_graph(dataset, episodes,
     from pipeline.stages import train_dynamics
 
     params = {"dynamics": {"graph": "physics", "hidden": 16, "fc": [16], "epochs": 2, "m": 3, "eval_every": 1,
-                           "baselines": False, "plots": 1, "threads": 1, "device": "cpu"}}
+                           "baselines": False, "plots": 1, "threads": 1, "device": "cpu", "sensor_lag": True}}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     out, metrics_path = tmp_path / "dynamics", tmp_path / "metrics.json"
     results = train_dynamics.run(tmp_path / "params.yaml", dataset, out, metrics_path)
     assert set(results) == {"causal_gru"} and results["causal_gru"]["normalised_rmse@full"] > 0
     assert {k.split(".")[1] for k in results["causal_gru"] if k.startswith("closed_loop.")} == {"split"}
     back = checkpoint.load(out)
-    assert back.cfg.physics and back.cfg.worlds == tuple(episodes[0].ids)
+    assert back.cfg.physics and back.cfg.worlds == tuple(episodes[0].ids) and back.cfg.sensor_lag
+    assert float(back.physics.lags().min()) > 0.0 and float(back.physics.lags().max()) < 1.0  # fitted, in range
     from pipeline.dataset import read_manifest
     man = read_manifest(dataset).set_index("episode_id")
     assert back.cfg.surfaces == tuple(man.loc[i, "surface"] for i in back.cfg.worlds)  # per-surface draws
     assert "causal_gru.closed_loop.split.stop_s_model" in json.loads(metrics_path.read_text())
-    with pytest.raises(ValueError, match="graph 'newton' unknown; known: gru, physics"):
+    with pytest.raises(ValueError, match="dynamics.graph = 'newton': must be one of gru, physics"):
         params["dynamics"]["graph"] = "newton"
         (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
         train_dynamics.run(tmp_path / "params.yaml", dataset, out, metrics_path)

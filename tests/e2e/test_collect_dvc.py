@@ -4,9 +4,11 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import sqlite3
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -20,6 +22,11 @@ def _sh(cmd, cwd, env):
     res = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, f"{cmd} failed:\n{res.stdout}\n{res.stderr}"
     return res.stdout + res.stderr
+
+
+def _tree(root: Path) -> dict[str, bytes | None]:
+    """Every path under ``root`` with its bytes (None for a folder)."""
+    return {str(p.relative_to(root)): (None if p.is_dir() else p.read_bytes()) for p in sorted(root.rglob("*"))}
 
 
 @pytest.fixture(scope="module")
@@ -148,6 +155,50 @@ def test_dvc_repro_train_dynamics_tiny_logs_a_loadable_model(project):
     assert pred.shape == (2, 18) and np.isfinite(pred).all()
 
 
+def test_a_failing_stage_keeps_its_outputs(project):
+    """Outputs are `persist: true` and written atomically: a stage that fails leaves the previous good outputs byte
+    for byte (DVC would delete them first otherwise), and `dvc status` says the stage must run again. (The same
+    params giving the same bytes: tests/hostile/test_interrupts.py for train_dynamics, the killed train_policy
+    below for train_policy through `dvc repro`.)"""
+    dst, env = project
+    data, metrics = dst / "data" / "dynamics", dst / "metrics" / "dynamics.json"
+    before, before_metrics, lock = _tree(data), metrics.read_bytes(), (dst / "dvc.lock").read_bytes()
+    assert "mlflow_run_id" not in json.loads((data / "config.json").read_text())
+    params = (dst / "params.yaml").read_text()
+    import yaml
+
+    bad = yaml.safe_load(params)
+    bad["dynamics"]["h"] = 0
+    (dst / "params.yaml").write_text(yaml.safe_dump(bad, sort_keys=False))
+    try:
+        res = subprocess.run(["dvc", "repro", "train_dynamics"], cwd=dst, env=env, capture_output=True, text=True,
+                             timeout=600)
+        status = _sh(["dvc", "status", "train_dynamics"], dst, env)
+    finally:
+        (dst / "params.yaml").write_text(params)
+    assert res.returncode != 0 and "failed to reproduce 'train_dynamics'" in res.stdout + res.stderr
+    assert "dynamics.h" in res.stdout + res.stderr
+    assert _tree(data) == before and metrics.read_bytes() == before_metrics
+    assert (dst / "dvc.lock").read_bytes() == lock and not list(data.parent.glob(".dynamics.*"))
+    assert "train_dynamics:" in status and "changed deps" in status and "modified:" in status
+    # the params fixed, the stage is up to date again: the outputs on disk are what dvc.lock records
+    assert "didn't change" in _sh(["dvc", "repro", "train_dynamics"], dst, env)
+    assert _tree(data) == before and (dst / "dvc.lock").read_bytes() == lock
+    _sh(["dvc", "repro", "--force", "--single-item", "train_dynamics"], dst, env)
+    assert _tree(data) == before and metrics.read_bytes() == before_metrics
+    assert (dst / "dvc.lock").read_bytes() == lock
+    assert "up to date" in _sh(["dvc", "status", "train_dynamics"], dst, env).lower()
+
+
+def _running(db: Path) -> int:
+    """How many runs of the store are RUNNING (read while another process writes it)."""
+    con = sqlite3.connect(db, timeout=30)
+    try:
+        return con.execute("select count(*) from runs where status = 'RUNNING'").fetchone()[0]
+    finally:
+        con.close()
+
+
 def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
     dst, env = project
     _sh(["dvc", "repro", "train_policy"], dst, env)
@@ -202,10 +253,43 @@ def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
     codes = mlflow.pyfunc.load_model("models:/reinvbc-policy/1").predict({"window": window})
     assert np.array_equal(codes, policy.act(window)) and codes.shape == (3, 4)
     assert "up to date" in _sh(["dvc", "status", "train_policy"], dst, env).lower()
+    assert not {"run_id", "dynamics_run_id", "mlflow_run_id"} & set(cfg) and not (out / "registry.json").exists()
+    assert cfg["dynamics_sha256"] == dyn.data.tags["weights_sha256"]
 
-    # every run of the stage is a new registered version
-    _sh(["dvc", "repro", "train_policy", "--force", "-s"], dst, env)
-    assert len(client.search_model_versions("name='reinvbc-policy'")) == 2
+    # SIGKILL to `dvc repro` and the stage while the stage writes: the outputs stay as they were
+    before, before_metrics = _tree(dst / "data"), (dst / "metrics" / "policy.json").read_bytes()
+    lock = (dst / "dvc.lock").read_bytes()
+    proc = subprocess.Popen(["dvc", "repro", "--force", "--single-item", "train_policy"], cwd=dst, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not (list((dst / "data").glob(".policy.*.partial")) and _running(dst / "mlflow.db") == 2):
+            assert proc.poll() is None and time.monotonic() < deadline, "the stage ended before it could be killed"
+            time.sleep(0.2)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+    partial, = (dst / "data").glob(".policy.*.partial")
+    killed = {r.info.run_id for r in mlflow.search_runs(experiment_names=["reinvbc"], output_format="list",
+                                                         filter_string="attributes.status = 'RUNNING'")}
+    assert len(killed) == 2
+    assert {k: v for k, v in _tree(dst / "data").items() if not k.startswith(partial.name)} == before
+    assert (dst / "metrics" / "policy.json").read_bytes() == before_metrics
+    assert "up to date" in _sh(["dvc", "status", "train_policy"], dst, env).lower()
+
+    # the next start cleans up after the killed one; the same inputs give the same bytes and the same version
+    log = _sh(["dvc", "repro", "--force", "--single-item", "train_policy"], dst, env)
+    assert f"reinvbc: removed {partial} (left by an interrupted run)" in log
+    assert _tree(dst / "data") == before and (dst / "metrics" / "policy.json").read_bytes() == before_metrics
+    assert (dst / "dvc.lock").read_bytes() == lock  # the same hashes: evaluate will not rerun for it
+    for run_id in killed:
+        run = client.get_run(run_id)
+        assert run.info.status == "FAILED" and "ended without closing the run (killed or crashed)" in \
+            run.data.tags["reinvbc.failed_reason"]
+    assert len(client.search_model_versions("name='reinvbc-policy'")) == 1
+    newest = mlflow.search_runs(experiment_names=["reinvbc"], output_format="list", max_results=1, filter_string=(
+        "attributes.run_name = 'train_policy' and attributes.status = 'FINISHED'"))[0]
+    assert newest.data.tags["registered_version"] == "1" and newest.data.tags["registered_by_run"] == version.run_id
 
 
 def test_dvc_repro_evaluate_tiny_writes_tables_and_gates_the_policy(project):
@@ -266,7 +350,7 @@ def test_second_iteration_adds_the_policys_runs_and_retrains_the_chain(project):
     mlflow.set_tracking_uri(f"sqlite:///{dst / 'mlflow.db'}")
     client = mlflow.MlflowClient()
     before = max(int(v.version) for v in client.search_model_versions("name='reinvbc-policy'"))
-    digest_before = json.loads((dst / "data" / "policy" / "registry.json").read_text())["dataset_digest"]
+    digest_before = json.loads((dst / "data" / "policy" / "config.json").read_text())["dataset_digest"]
     _sh(["reinvbc", "iterate"], dst, env)
     name = f"policy_v{before}"
     raw = dst / "data" / "raw"
@@ -282,8 +366,9 @@ def test_second_iteration_adds_the_policys_runs_and_retrains_the_chain(project):
     man = pd.read_parquet(dst / "data" / "decoded" / "manifest.parquet")
     assert set(man["campaign"]) == {"tiny", name} and (man["controller"] == f"reinvbc-policy/{before}").sum() == 3
     assert json.loads((dst / "metrics" / "decode.json").read_text())["episodes"] == 8 + 3
-    reg = json.loads((dst / "data" / "policy" / "registry.json").read_text())
-    assert reg["version"] == before + 1 and reg["dataset_digest"] != digest_before
+    version = json.loads((dst / "metrics" / "policy.json").read_text())["policy.registered_version"]
+    assert version == before + 1
+    assert json.loads((dst / "data" / "policy" / "config.json").read_text())["dataset_digest"] != digest_before
     decision = json.loads((dst / "data" / "eval" / "promotion.json").read_text())
     assert decision["version"] == before + 1
     assert json.loads((dst / "data" / "eval" / "campaign" / "campaign.json").read_text())["campaign"] == \
@@ -298,8 +383,9 @@ def test_pull_the_pipelines_policy_and_brake_with_it_over_the_bus(project):
     out = _sh(["reinvbc", "pull", "--alias", "challenger", "--out", "deploy/challenger", "--states", "500"], dst, env)
     assert "onnx equals torch on 500 recorded states" in out
     manifest = json.loads((dst / "deploy" / "challenger" / "bundle.json").read_text())
-    reg = json.loads((dst / "data" / "policy" / "registry.json").read_text())
-    assert manifest["provenance"]["version"] == reg["version"]
-    assert manifest["provenance"]["dataset_digest"] == reg["dataset_digest"]
+    assert manifest["provenance"]["version"] == json.loads((dst / "metrics" / "policy.json").read_text())[
+        "policy.registered_version"]
+    assert manifest["provenance"]["dataset_digest"] == json.loads((dst / "data" / "policy" / "config.json")
+                                                                  .read_text())["dataset_digest"]
     out = _sh(["reinvbc", "sil", "--bundle", "deploy/challenger", "--fault", "silence:0.5"], dst, env)
     assert "over the bus" in out and "-> fallback: stale" in out

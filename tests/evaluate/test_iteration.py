@@ -67,14 +67,14 @@ def test_add_campaign_copies_switches_on_and_refuses_to_overwrite(campaign, tmp_
     raw = tmp_path / "raw"
     (raw / "base").mkdir(parents=True)
     params = tmp_path / "params.yaml"
-    long = "[" + ", ".join(f"item_number_{i}" for i in range(12)) + "]"  # longer than 80 characters
+    long = "[high_adhesion_straight, low_adhesion_straight, split_friction_straight, high_to_low_straight]"  # > 80
     params.write_text("# top comment\ndecode:\n  workers: 1   # keep me\n  extra_campaigns: []  # switch\n"
-                      f"other: {long}\n")
+                      f"collect:\n  scenarios: {long}\n")
     dest = add_campaign(folder, raw, params, dvc=False)
     assert dest == raw / "policy_v7" and (dest / CAMPAIGN_FILE).is_file()
     assert len(list(dest.glob("*.blf"))) == 6 and not list(raw.glob(".*partial"))
     text = params.read_text()
-    assert "# top comment" in text and "# keep me" in text and f"other: {long}\n" in text
+    assert "# top comment" in text and "# keep me" in text and f"  scenarios: {long}\n" in text
     assert re.search(r"\n  extra_campaigns: \[policy_v7\] +# switch\n", text)
     assert yaml.safe_load(text)["decode"]["extra_campaigns"] == ["policy_v7"]
     with pytest.raises(ValueError, match="exists already"):
@@ -108,5 +108,5 @@ def test_cli_iterate_and_decode_take_both_campaigns(campaign, tmp_path):
     assert {p.split("/")[0] for p in man["source_file"]} == {"base", "iter1"}  # relative to data/raw
     with pytest.raises(FileNotFoundError, match="reinvbc iterate"):
         decode.run([base], dataclasses.replace(cfg, extra_campaigns=("nope",)), tmp_path / "dec2", track=False)
-    with pytest.raises(ValueError, match="folder names"):
+    with pytest.raises(ValueError, match="each a folder name under data/raw"):
         decode_config({"decode": {"extra_campaigns": ["../x"]}})

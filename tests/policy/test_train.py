@@ -225,15 +225,18 @@ def test_policy_params_are_validated_and_profiles_apply():
             pt.slip_band, pt.decision_steps, paper.sac.init_alpha) == \
         ("valve", "shift", "data", 0.0, 0.0, False, (0.1, 0.2), 1, 0.02)
     assert (t.decision_steps, cfg.sac.gamma) == (10, 0.99) and SimCheck.of(cfg).slip_band == (0.05, 0.3)
-    for bad, msg in (({"flux": 1}, "flux"), ({"decisions": "pedal"}, "decisions: 'pedal' is not one of"),
+    for bad, msg in (({"flux": 1}, "flux"), ({"decisions": "pedal"}, "policy.decisions = 'pedal': must be one of"),
                      ({"aug_mode": "add"}, "aug_mode"), ({"input_scales": "raw"}, "input_scales"),
                      ({"recorded_share": 0.5}, "needs decisions: valve"), ({"output": "best"}, "output"),
-                     ({"net": "wheel"}, "heading_input needs net: joint"),
+                     ({"net": "wheel"}, "heading_input = true: needs net: joint"),
                      ({"seeds": []}, "seed"),
-                     ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"), ({"n_step": 0}, "n_step >= 1"),
-                     ({"recorded_share": 1.0}, "recorded_share"), ({"net": "graph"}, "net one of"),
-                     ({"slip_band": [0.3, 0.05]}, "slip_band: need"), ({"slip_band": [0.1]}, "slip_band: need"),
-                     ({"warmup_iterations": 5}, "warmup_iterations >= n_step x decision_steps")):
+                     ({"aug_low_kmh": 10, "aug_high_kmh": 0}, "aug_low_kmh"),
+                     ({"n_step": 0}, "n_step = 0: must be an integer >= 1"),
+                     ({"recorded_share": 1.0}, "recorded_share"),
+                     ({"net": "graph"}, "net = 'graph': must be one of joint, wheel"),
+                     ({"slip_band": [0.3, 0.05]}, r"slip_band = \[0.3, 0.05\]: must be a list \[low, high\]"),
+                     ({"slip_band": [0.1]}, r"slip_band = \[0.1\]: must be a list \[low, high\]"),
+                     ({"warmup_iterations": 5}, "warmup_iterations = 5: must be >= n_step x decision_steps")):
         with pytest.raises(ValueError, match=msg):
             policy_config({"policy": {**base["policy"], **bad}})
 
