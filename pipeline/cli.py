@@ -265,6 +265,8 @@ def _cmd_simulate(a: argparse.Namespace) -> int:
         controller, a.controller = PolicyController(checkpoint.load(a.policy)), f"policy {a.policy}"
     else:
         controller = make_controller(a.controller)
+    if a.log and (a.log.exists() or Path(f"{a.log}.json").exists()):  # a recorded log is never overwritten
+        raise ValueError(f"{a.log} (or its run sheet {a.log}.json) exists: refusing to overwrite it; give a new name")
     trace = run_episodes([spec], controller)
     m = trace.metrics(0).as_dict()
     m["ideal_distance_m"] = spec.ideal_distance_m()

@@ -63,6 +63,7 @@ def write_tensors(path: str | Path, tensors: dict[str, Any]) -> Path:
 
 
 MARKER = ".reinvbc-output"  #: written into every folder whose writer names no file of its own (``atomic_dir``)
+PROTECTED = (".git", ".dvc", "params.yaml", "dvc.yaml")  #: a folder holding one of these is never replaced
 
 
 def check_apart(out: str | Path, inputs: Iterable[str | Path], what: str = "the output") -> None:
@@ -84,6 +85,11 @@ def _check_replaceable(path: Path, marker: str, force: bool) -> None:
     for p in [path, *path.parents]:
         if os.path.lexists(p) and not p.is_dir():
             raise ValueError(f"{p} is a file, not a folder: refusing to replace it with one")
+    here = Path.cwd().resolve()
+    full = path.resolve()
+    if full == here or full in here.parents or any((full / k).exists() for k in PROTECTED):
+        raise ValueError(f"{path} holds the working folder or a project ({', '.join(PROTECTED)}): refusing to "
+                         "replace it, even with --force; choose a new folder")
     if path.is_dir() and not force and not (path / marker).exists() and any(path.iterdir()):
         raise ValueError(f"{path} exists and was not written by reinvbc (it has no {marker}): refusing to replace "
                          "it and its files; choose a new folder or move this one away")
@@ -98,7 +104,7 @@ def atomic_dir(path: str | Path, marker: str = MARKER, force: bool = False) -> I
     new folder. An existing folder is replaced only when it is empty, holds ``marker`` (so outputs written before
     markers existed, or checked out by DVC, are recognised by their manifest) or ``force`` is set; a file is never
     replaced by a folder (``ValueError`` before anything is written)."""
-    path = Path(path)
+    path = Path(os.path.abspath(path))  # ``.`` and ``a/..`` have a name and a parent to put the temp beside
     _check_replaceable(path, marker, force)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.partial")

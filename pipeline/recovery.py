@@ -52,7 +52,9 @@ def clean(path: str | Path) -> list[str]:
     found = sorted(p for p in path.parent.iterdir() if pattern.match(p.name))
     done = []
     olds = [p for p in found if pattern.match(p.name)["kind"] == "old"]
-    if olds and not os.path.lexists(path):  # killed between the swap's renames: the previous output comes back
+    cut = any(pattern.match(p.name)["kind"] == "partial" for p in found)  # a swap cut between its renames leaves
+    # its new folder beside the old one; an ``.old`` alone is a removal cut half-way, never put back
+    if olds and cut and not os.path.lexists(path):  # killed between the swap's renames: the previous output back
         back = max(olds, key=lambda p: p.stat().st_mtime)
         os.replace(back, path)
         found.remove(back)
@@ -92,6 +94,8 @@ def claim(*paths: str | Path | None) -> Iterator[list[str]]:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:  # a live stage writes in this folder: its temps may be in use
                 pass
+            except OSError:  # no locks on this file system (NFS, CIFS): never clean what may be in use
+                continue
             else:
                 for out in outs:
                     done += clean(out)

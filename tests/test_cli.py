@@ -26,6 +26,9 @@ def test_simulate_prints_metrics_and_writes_a_log_and_a_plot(tmp_path, capsys):
     assert log.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
     sheet = json.loads((tmp_path / "run.asc.json").read_text())
     assert sheet["controller"] == "abs" and sheet["scenario"] == "low_adhesion_straight"
+    before = log.read_bytes()
+    assert main(["simulate", "--scenario", "high_adhesion_straight", "--log", str(log)]) == 2  # never overwritten
+    assert "exists: refusing to overwrite it" in capsys.readouterr().err and log.read_bytes() == before
 
 
 def test_simulate_brakes_with_a_policy_folder(tmp_path, capsys):

@@ -207,6 +207,8 @@ def _channel(path: Path, name: str, entry: dict[str, Any]) -> ChannelSource:
     if problems:
         raise ValueError(f"{path}: {'; '.join(problems)}")
     src = ChannelSource(**kwargs)
+    if src.factor == 0:
+        raise ValueError(f"{path}: channels.{name}.factor = 0: must be a non-zero number (0 makes the channel 0)")
     try:
         _ = src.scale
     except ValueError as exc:

@@ -10,7 +10,9 @@ hashes (``registered``). ``reinvbc control`` and ``reinvbc sil`` check before th
 
 (a) ``bundle.json`` lists and hashes every file of the bundle, and each file matches (``manifest.check_files``);
 (b) the recorded version exists in the registry, its tags equal the recorded hashes, and those equal the hashes of
-    the files in ``registered/`` (:func:`trace`);
+    the files in ``registered/``; and the version carries the tag ``bundle_sha256.<SHA-256 of bundle.json>`` that
+    ``pull`` set when it wrote this very manifest (:func:`trace`: the DBC, the signal map, the exports and the
+    settings, all hashed in ``bundle.json``, are then as pulled);
 (c) the export they run computes what those weights compute, on windows drawn afresh at every start
     (``bundle.check_export``).
 
@@ -22,9 +24,9 @@ differs, no hash recorded — is refused unless the user passes ``--unverified``
 Limits. The anchor is the registry: whoever may write its tags and artefacts may register other weights (an MLflow
 permission, not a signature; signing the manifest would be the next step). (c) compares outputs on
 ``bundle.STARTUP_STATES`` random windows: it catches corrupted or replaced exports (a change that moves the codes
-anywhere those windows reach), not an export crafted to differ only on inputs random windows miss. The DBC and the
-signal map are checked against ``bundle.json`` only: they are the car's, chosen at pull time, and the registry does
-not hold them, so a DBC changed and re-hashed is not caught. ``control`` on a car without the project's registry
+anywhere those windows reach), not an export crafted to differ only on inputs random windows miss. A bundle without
+weights and without a registered record (written outside ``pull``) has neither (b) nor (c): it runs only with
+``--unverified``. ``control`` on a car without the project's registry
 (``mlflow.db`` in the working folder or ``REINVBC_HOME``) needs ``--unverified``. Versions registered before the
 hashes were recorded carry no tags: register them again, or pull them with ``--unverified``.
 """
@@ -39,6 +41,15 @@ from pathlib import Path
 
 from pipeline.deploy.manifest import MANIFEST, WEIGHTS_DIR
 from pipeline.policy import checkpoint
+
+BUNDLE_TAG = "bundle_sha256."  #: + the SHA-256 of a bundle.json ``pull`` wrote: a model-version tag (value: the folder)
+
+
+def bundle_tag(manifest_file: Path) -> str:
+    """The model-version tag that anchors the bundle manifest ``manifest_file`` (``BUNDLE_TAG`` + its SHA-256)."""
+    from pipeline.canbus.dbc import file_sha256
+
+    return BUNDLE_TAG + file_sha256(manifest_file)
 
 
 class UntracedError(ValueError):
@@ -101,6 +112,9 @@ def trace(folder: str | Path, manifest: dict) -> str:
         if tag != rec[key]:
             raise UntracedError(f"{folder / WEIGHTS_DIR / name}: SHA-256 differs from the {key} of {model} "
                                 f"version {number} in the registry {db}: not the registered {name}")
+    if bundle_tag(path) not in registered.tags:
+        raise UntracedError(f"{path}: not the manifest `reinvbc pull` wrote for {model} version {number} (its "
+                            f"DBC, signal map, exports or settings changed after the pull): pull it again")
     return f"{model} version {number}"
 
 

@@ -168,6 +168,9 @@ def load_bundle(folder: str | Path, runtime: str = "onnx", threads: int = 1) -> 
                          f"it (`reinvbc pull`)")
     if any(f.startswith(f"{WEIGHTS_DIR}/") for f in manifest["sha256"]):
         check_export(folder, manifest, rt)
+    elif "registered" in manifest:  # a pulled bundle whose weights were taken out: its export cannot be checked
+        raise ValueError(f"{folder / WEIGHTS_DIR}: the registered weights of this pulled bundle are missing, so its "
+                         f"export cannot be checked; {REPULL}")
     return manifest, rt
 
 

@@ -14,8 +14,9 @@ import numpy as np
 
 from pipeline import tracking
 from pipeline.canbus.signalmap import load_signal_map
-from pipeline.deploy.anchor import UntracedError, allow, check_registered
+from pipeline.deploy.anchor import UntracedError, allow, bundle_tag, check_registered
 from pipeline.deploy.bundle import Registered, write_bundle
+from pipeline.deploy.manifest import MANIFEST
 from pipeline.policy import checkpoint
 from pipeline.stages.train_policy import REGISTERED_MODEL
 
@@ -90,5 +91,8 @@ def pull(out: str | Path, alias: str | None = "champion", version: int | None = 
             **({"pulled_unverified": unchecked} if unchecked else {}),  # why the weights were not checked
         }
         states = recorded_states(decoded, policy.h, n_states)
-        return write_bundle(policy, out, states, smap.dbc_path, Path(signals), provenance,
-                            Registered(mv.name, int(mv.version), folders[0]))
+        manifest = write_bundle(policy, out, states, smap.dbc_path, Path(signals), provenance,
+                                Registered(mv.name, int(mv.version), folders[0]))
+    if not unchecked:  # anchor this manifest (and through its hashes every file) on the version
+        client.set_model_version_tag(mv.name, mv.version, bundle_tag(Path(out) / MANIFEST), str(Path(out).resolve()))
+    return manifest

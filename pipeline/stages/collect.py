@@ -20,7 +20,7 @@ from pipeline.canbus.encode import BusFaults
 from pipeline.canbus.recorder import record_run, run_sheet
 from pipeline.canbus.signalmap import load_signal_map
 from pipeline.config import collect_config, load_params
-from pipeline.fileio import atomic_dir, write_json
+from pipeline.fileio import atomic_dir, check_apart, write_json
 from pipeline.sim.campaign import plan_campaign
 from pipeline.sim.controllers import make_controller
 from pipeline.sim.runner import run_episodes
@@ -34,6 +34,7 @@ def run(params_path: str | Path = "params.yaml", out_root: str | Path = "data/ra
         signals: str | Path = "data/dbc/signals.yaml", metrics_path: str | Path = "metrics/collect.json") -> dict:
     """Simulate the campaign and write its logs; returns the campaign summary."""
     params = load_params(params_path)
+    check_apart(metrics_path, [params_path, out_root, signals], "the metrics file")
     cfg = collect_config(params)
     smap = load_signal_map(signals)
     db = load_dbc(smap.dbc_path)

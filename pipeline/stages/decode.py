@@ -33,6 +33,8 @@ def run(inputs: list[str | Path], cfg: DecodeConfig, out: str | Path, metrics_pa
         if folder not in inputs:
             inputs.append(folder)
     check_apart(out, inputs)
+    if metrics_path:
+        check_apart(metrics_path, [*inputs, out, cfg.signals], "the metrics file")
     logs = find_logs(inputs)
     parents = {i.parent for i in inputs}
     root = parents.pop() if len(parents) == 1 and all(i.is_dir() for i in inputs) else None

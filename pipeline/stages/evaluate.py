@@ -45,7 +45,7 @@ from pipeline.evaluate.robustness import ROBUST_FIELDS, robustness_csv, robustne
 from pipeline.evaluate.suites import IN_DIST, OUT_OF_DIST, SuiteRun, run_suite
 from pipeline.evaluate.tables import csv_text, markdown, read_paper, summarise
 from pipeline.evaluate.variants import PLATFORMS, ROBUSTNESS, on_platform, platform
-from pipeline.fileio import atomic_dir, atomic_path, write_json, write_text
+from pipeline.fileio import atomic_dir, atomic_path, check_apart, write_json, write_text
 from pipeline.plots import braking_figure, suite_bars
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy, PolicyController, rollout_act
@@ -68,6 +68,7 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
         paper_tables: str | Path | None = None, dynamics: str | Path = "data/dynamics",
         signals: str | Path = "data/dbc/signals.yaml") -> dict:
     params = load_params(params_path)
+    check_apart(metrics_path, [params_path, policy_dir, dynamics, signals, out], "the metrics file")
     cfg = evaluate_config(params)
     policy = checkpoint.load(policy_dir)
     reg = registered(policy_dir)

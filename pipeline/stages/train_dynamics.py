@@ -32,7 +32,7 @@ from pipeline.dynamics.graph import GRAPHS, draw
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.train import fit_worlds, train
 from pipeline.dynamics.validate import GROUPS, HORIZONS, error_curve, metrics, plot_rollout, rollout
-from pipeline.fileio import atomic_dir, write_json, write_text
+from pipeline.fileio import atomic_dir, check_apart, write_json, write_text
 
 MODELS = ("causal_gru", "gru_one_step", "mlp_ensemble")
 
@@ -41,6 +41,7 @@ MODELS = ("causal_gru", "gru_one_step", "mlp_ensemble")
 def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/decoded",
         out: str | Path = "data/dynamics", metrics_path: str | Path = "metrics/dynamics.json") -> dict:
     params = load_params(params_path)
+    check_apart(metrics_path, [params_path, decoded, out], "the metrics file")
     cfg = dynamics_config(params)
     torch.set_num_threads(cfg.threads)
     device = cfg.resolved_device()

@@ -34,7 +34,7 @@ from pipeline.dataset import dataset_digest, read_manifest
 from pipeline.dynamics import checkpoint as dyn_checkpoint
 from pipeline.dynamics.data import load_split
 from pipeline.dynamics.env import ModelEnv, controller_act
-from pipeline.fileio import atomic_dir, write_json
+from pipeline.fileio import atomic_dir, check_apart, write_json
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy, rollout_act
 from pipeline.policy.check import SimCheck, bar_score, target
@@ -59,6 +59,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         dynamics: str | Path = "data/dynamics", out: str | Path = "data/policy",
         metrics_path: str | Path = "metrics/policy.json") -> dict:
     params = load_params(params_path)
+    check_apart(metrics_path, [params_path, decoded, dynamics, out], "the metrics file")
     cfg = policy_config(params)
     torch.set_num_threads(cfg.threads)
     device = cfg.resolved_device()

@@ -199,7 +199,6 @@ def test_weights_swapped_with_their_exports_are_not_the_registered_ones(home, co
     ("version_missing", f"has no {REGISTERED_MODEL} version 99"),
     ("record_inconsistent", "bundle.json: 'registered' weights_sha256 differs from the SHA-256 of "
                             "registered/policy.pt"),
-    ("weights_removed", "registered/policy.pt: not in the bundle; the registered weights must be"),
 ])
 def test_a_bundle_that_cannot_be_traced_is_refused_unless_unverified(home, copy, tmp_path, monkeypatch, capsys,
                                                                     case, fragment):
@@ -209,15 +208,34 @@ def test_a_bundle_that_cannot_be_traced_is_refused_unless_unverified(home, copy,
         edit(copy, lambda m: m["registered"].update(version=99))
     elif case == "record_inconsistent":
         edit(copy, lambda m: m["registered"].update(weights_sha256="0" * 64))
-    elif case == "weights_removed":
-        shutil.rmtree(copy / WEIGHTS_DIR)
-        edit(copy, lambda m: [m["sha256"].pop(f"{WEIGHTS_DIR}/{n}") for n in ("policy.pt", "config.json")])
     refused(capsys, control(copy), fragment, "refused: pass --unverified to use it anyway")
     code, out, err = cli(capsys, control(copy, "--unverified"))
     warning = [ln for ln in err.splitlines() if ln.startswith("reinvbc control: WARNING: UNVERIFIED: ")]
     assert code == 0 and len(warning) == 1 and fragment in warning[0], err
     assert json.loads(out)["bundle"]["registered"] is None and fragment in json.loads(out)["bundle"]["unverified"]
     assert not (tmp_path / "elsewhere" / "mlflow.db").exists()  # tracing creates no registry
+
+
+def test_a_pulled_bundle_without_its_weights_is_refused_even_unverified(home, copy, capsys):
+    """Taking ``registered/`` out (and its hashes) would leave an export nothing checks: refused, --unverified too."""
+    shutil.rmtree(copy / WEIGHTS_DIR)
+    edit(copy, lambda m: [m["sha256"].pop(f"{WEIGHTS_DIR}/{n}") for n in ("policy.pt", "config.json")])
+    for extra in ((), ("--unverified",)):
+        refused(capsys, control(copy, *extra), f"{copy / WEIGHTS_DIR}: the registered weights of this pulled bundle "
+                                               "are missing, so its export cannot be checked")
+
+
+@pytest.mark.parametrize("name", ["signals.yaml", "reinvbc_testcar.dbc"])
+def test_a_dbc_or_map_changed_and_rehashed_after_the_pull_is_refused(home, copy, capsys, name):
+    """The car's DBC and signal map are hashed in bundle.json, and pull anchors that manifest on the version
+    (tag ``bundle_sha256.<hash>``): a file changed and re-hashed changes the manifest, which the registry never saw."""
+    target = copy / name
+    target.write_text(target.read_text() + "\n")  # any change: a factor, a bit layout, a comment
+    rehash(copy, name)
+    refused(capsys, control(copy), f"{copy / MANIFEST}: not the manifest `reinvbc pull` wrote for {REGISTERED_MODEL} "
+                                   "version 1", "refused: pass --unverified to use it anyway")
+    code, _, err = cli(capsys, control(copy, "--unverified"))
+    assert code == 0 and "WARNING: UNVERIFIED: " in err
 
 
 def test_a_bundle_written_outside_pull_is_refused_by_sil_unless_unverified(home, tmp_path, policy, capsys):

@@ -180,6 +180,19 @@ def test_a_swap_cut_between_its_renames_gets_the_previous_output_back(tmp_path):
     assert _tree(tmp_path) == {"decoded": None, "decoded/manifest.parquet": b"previous"}
 
 
+def test_an_old_folder_alone_is_a_removal_cut_half_way_and_never_comes_back(tmp_path):
+    """Killed while the replaced folder was being removed (the swap done, no ``.partial`` beside it), and the output
+    deleted by the user since: the half-removed ``.old`` is cleaned, not put back as the output."""
+    from pipeline import recovery
+
+    old = tmp_path / ".decoded.0000aaaa.old"
+    old.mkdir()
+    (old / "half.parquet").write_text("what was left")
+    with recovery.claim(tmp_path / "decoded") as done:
+        assert done == [f"removed {old} (left by an interrupted run)"]
+    assert _tree(tmp_path) == {}
+
+
 def test_every_stage_output_persists_through_a_failed_run():
     """DVC deletes a stage's outputs before it runs unless they are ``persist: true`` (the failed-stage case runs
     in tests/e2e); every out and metric of every stage must be."""

@@ -73,6 +73,31 @@ def test_decode_out_holding_the_signal_map_and_dbc_is_refused(project, capsys):
     assert hashes(project) == before
 
 
+def test_decode_metrics_over_an_input_is_refused(project, capsys):
+    """``--metrics`` onto a run sheet (or into the logs) would replace it with the counts: refused, nothing written."""
+    before = hashes(project)
+    logs, sheet = project / "logs", project / "logs" / "run0.blf.json"
+    rc, err = _decode(capsys, str(logs), "--out", str(project / "ds"), "--signals", str(logs / "signals.yaml"),
+                      "--metrics", str(sheet))
+    assert rc == 2 and f"the metrics file {sheet} lies inside the input {logs}" in err
+    assert hashes(project) == before and not (project / "ds").exists()
+
+
+def test_force_never_replaces_the_working_folder_or_a_project(project, capsys, monkeypatch):
+    """Even with --force, an --out that holds the working folder (or a .git, .dvc, params.yaml) is refused: it
+    would delete the project; ``.`` is the working folder, said as such."""
+    work = project / "work"
+    (work / ".git").mkdir(parents=True)
+    (work / "keep.txt").write_text("mine\n")
+    monkeypatch.chdir(work)
+    logs = project / "logs"
+    for out in (".", str(work)):
+        rc, err = _decode(capsys, str(logs / "run0.blf"), "--out", out, "--signals", str(logs / "signals.yaml"),
+                          "--force")
+        assert rc == 2 and "holds the working folder or a project" in err, err
+    assert (work / "keep.txt").read_text() == "mine\n" and (work / ".git").is_dir()
+
+
 def test_decode_out_an_existing_file_is_refused(project, capsys):
     report = project / "report.txt"
     report.write_text("my report\n")

@@ -254,3 +254,15 @@ def test_a_bad_profile_is_named_by_its_file(project, capsys, text, line):
 def test_an_unknown_profile_names_the_known_ones(project):
     with pytest.raises(FileNotFoundError, match=r"unknown profile 'tyni'; known: default, paper, tiny"):
         apply_profile(load_params("params.yaml"), "tyni")
+
+
+def test_yaml_1_2_floats_and_merge_keys_read_as_dvc_reads_them(tmp_path):
+    """``lr: 1e-4`` (the paper's value, as its comment writes it) is a number, as DVC's YAML 1.2 parser reads it,
+    not PyYAML's string; a ``<<:`` merge is YAML, and the mapping's own keys override what it brings."""
+    base = yaml.safe_load((ROOT / "params.yaml").read_text())
+    merged = tmp_path / "params.yaml"
+    merged.write_text((ROOT / "params.yaml").read_text().replace("  lr: 0.001 ", "  lr: 1e-4 ", 1).replace(
+        "  limits:", "  limits:\n    <<: {max_gap_periods: 5, max_backwards_s: 0.002}", 1))
+    got = load_params(merged)
+    assert got["dynamics"]["lr"] == pytest.approx(1e-4) and isinstance(got["dynamics"]["lr"], float)
+    assert got["decode"]["limits"] == base["decode"]["limits"]  # every merged key overridden by the file's own

@@ -206,3 +206,15 @@ def test_a_non_utf8_map_names_the_file_and_line(tmp_path):
     with pytest.raises(ValueError) as err:
         load_signal_map(path)
     assert str(err.value) == f"{path}:2: not UTF-8 text (byte 21); a signal map is UTF-8 YAML"
+
+
+def test_a_zero_factor_is_refused(tmp_path):
+    """``factor: 0`` would decode a channel that is always 0 (and divide by zero in the encoder): refused."""
+    doc = yaml.safe_load(SIGNALS.read_text())
+    doc["dbc"] = str(DBC)
+    doc["channels"]["v"]["factor"] = 0
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ValueError) as err:
+        load_signal_map(path)
+    assert str(err.value) == f"{path}: channels.v.factor = 0: must be a non-zero number (0 makes the channel 0)"

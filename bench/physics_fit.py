@@ -1,0 +1,59 @@
+"""Train a physics graph on ``data/decoded`` outside the pipeline and print its fit (issue "A learned model that is
+right in closed loop from the brake onset"): the fitted gains, tyre shape, sensor lags and each training run's
+world. The recipe is the default profile's (``m = 64``, 30 epochs, seed 11); the best epoch is kept by the
+open-loop error on the validation runs in the worlds' mean (the stage's ``train_dynamics`` fits a world to each
+validation run first). Then ``bench/model_closed_loop.py OUT`` and ``bench/tyre_identification.py OUT``.
+Usage: ``python bench/physics_fit.py OUT [--epochs 30] [--seed 11] [--sensor-lag]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from pipeline.dataset import read_manifest
+from pipeline.dynamics import checkpoint
+from pipeline.dynamics.data import Normaliser, load_split
+from pipeline.dynamics.graph import PHYSICS_GRAPH
+from pipeline.dynamics.model import DynamicsModel, ModelConfig
+from pipeline.dynamics.train import TrainParams, train
+from pipeline.dynamics.validate import metrics, rollout
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("out")
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--sensor-lag", action="store_true", help="the speed sensors read late (dynamics.sensor_lag)")
+    ap.add_argument("--decoded", default="data/decoded")
+    a = ap.parse_args()
+    torch.set_num_threads(2)
+    tr, va = load_split(a.decoded, "train"), load_split(a.decoded, "val")
+    norm = Normaliser.fit(tr)
+    man = read_manifest(a.decoded).set_index("episode_id")
+    cfg = ModelConfig(20, 128, (128, 128), 0.1, PHYSICS_GRAPH, worlds=tuple(tr.ids),
+                      surfaces=tuple(man.loc[e, "surface"] for e in tr.ids), sensor_lag=a.sensor_lag)
+    p = TrainParams(epochs=a.epochs, batch=128, lr=1e-3, m=64, curriculum=0.4, grad_clip=1.0, eval_every=3,
+                    patience=4, seed=a.seed)
+    torch.manual_seed(a.seed)
+    t0 = time.time()
+    model, _ = train(DynamicsModel(cfg, norm.state()), tr, p,
+                     lambda m: metrics(rollout(m, va, 20), va, 20, norm.obs_std)["normalised_rmse@full"],
+                     lambda e, r: print(e, {k: round(v, 4) for k, v in r.items()}, flush=True), progress=False)
+    print(f"trained in {time.time() - t0:.0f} s")
+    checkpoint.save(model, a.out)
+    ph = model.physics
+    with torch.no_grad():
+        a_, b_ = (ph.shape0 * ph.shape.clamp(-4, 4).exp()).tolist()
+        lag_v, lag_w = (20.0 * ph.lags()).tolist()
+        print(f"tyre shape a {a_:.2f} b {b_:.3f}; sensor lag: ground speed {lag_v:.1f} ms, wheels {lag_w:.1f} ms")
+        for i, e in enumerate(tr.ids):
+            mu_l, mu_r = ph.worlds()[i].tolist()
+            print(f"{e} {man.loc[e, 'surface']} {man.loc[e, 'controller']} {mu_l:.3f} {mu_r:.3f}")
+
+
+if __name__ == "__main__":
+    main()
