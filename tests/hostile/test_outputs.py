@@ -5,7 +5,6 @@ written and every manifest hash matches its file. Each case: the exact error, an
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 
@@ -14,6 +13,7 @@ import pytest
 
 from pipeline.canbus.build import build_dataset
 from pipeline.canbus.corpus import episode_stems, find_logs
+from pipeline.canbus.dbc import file_sha256
 from pipeline.canbus.logs import write_log
 from pipeline.cli import main
 from pipeline.dataset import MANIFEST
@@ -221,16 +221,12 @@ def test_a_bundle_is_not_written_over_a_folder_pull_did_not_write(tmp_path):
     assert (tmp_path / "b" / "bundle.json").is_file()
 
 
-def _sha(path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _check_dataset(res, out, n_logs: int) -> pd.DataFrame:
     """Every episode reported is written, ids unique, each file's hash the manifest's."""
     man = pd.read_parquet(out / MANIFEST)
     assert res.counts()["episodes"] == len(man) == n_logs == len(list((out / "episodes").glob("*.parquet")))
     assert man["episode_id"].is_unique and man["source_file"].is_unique
-    assert all(_sha(out / p) == sha for p, sha in zip(man["path"], man["file_sha256"], strict=True))
+    assert all(file_sha256(out / p) == sha for p, sha in zip(man["path"], man["file_sha256"], strict=True))
     return man
 
 
