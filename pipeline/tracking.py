@@ -4,6 +4,10 @@ Backend ``sqlite:///<root>/mlflow.db``, artefacts under ``<root>/mlruns/`` (the 
 artifact location), one experiment ``reinvbc``. Every stage run gets the git commit, the stage name and its
 parameters. ``<root>`` is the working directory, or ``REINVBC_HOME`` when set (tests point it at a temp dir).
 
+Metrics go through :func:`log_metrics` (the project's dotted keys under ``/``-grouped MLflow names,
+:mod:`pipeline.metric_names`); the dataset and the models a run reads are MLflow inputs (:func:`log_dataset`,
+:func:`link_model`), and each run has a name that says what differs (:mod:`pipeline.run_names`) and a description.
+
 Run ids, hosts and times live here, never in DVC outputs (the same inputs give the same files): a stage finds the
 run behind an output by the output's content hash (:func:`find_run`, :func:`find_version`). Each run records
 the process that owns it (``reinvbc.pid``, ``reinvbc.host``, ``reinvbc.pid_start``); a stage's start marks the
@@ -31,6 +35,8 @@ import mlflow  # noqa: E402  (telemetry must be off before import)
 EXPERIMENT = "reinvbc"
 WEIGHTS_TAG = "weights_sha256"  #: a run's (or a model version's) weights file, by content
 FAILED_TAG = "reinvbc.failed_reason"  #: why :func:`fail_orphans` marked a run FAILED
+NOTE_TAG = "mlflow.note.content"  #: a run's description in the MLflow UI
+DATASET_NAME = "reinvbc-decoded"  #: the decoded dataset, as an MLflow dataset (:func:`log_dataset`)
 
 
 def project_root() -> Path:
@@ -39,8 +45,15 @@ def project_root() -> Path:
 
 
 def configure(root: str | Path | None = None) -> str:
-    """Point MLflow at the project's store; returns the experiment id (created on first use)."""
+    """Point MLflow at the project's store; returns the experiment id (created on first use).
+
+    A store moved or copied here from another folder is first made to refer to ``<root>/mlruns``
+    (:func:`pipeline.store.relocate`, one line on stderr when it rewrites anything).
+    """
+    from pipeline.store import relocate
+
     root = Path(root).resolve() if root else project_root()
+    relocate(root)
     (root / "mlruns").mkdir(parents=True, exist_ok=True)
     mlflow.set_tracking_uri(f"sqlite:///{root / 'mlflow.db'}")
     exp = mlflow.get_experiment_by_name(EXPERIMENT)
@@ -76,20 +89,85 @@ def flatten(params: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
 
 @contextmanager
 def stage_run(stage: str, params: Mapping[str, Any], tags: Mapping[str, str] | None = None,
-              root: str | Path | None = None) -> Iterator[mlflow.ActiveRun]:
-    """An MLflow run for one pipeline stage, with git commit, stage name and flattened parameters logged."""
+              root: str | Path | None = None, name: str | None = None,
+              description: str | None = None) -> Iterator[mlflow.ActiveRun]:
+    """An MLflow run for one pipeline stage, with git commit, stage name and flattened parameters logged.
+
+    ``name``: the run's name (default ``stage``; the stages give :func:`pipeline.run_names.run_name`'s);
+    ``description``: the run's description (:func:`describe`; a stage sets the full one when it ends)."""
     exp_id = configure(root)
     fail_orphans(exp_id)
-    with mlflow.start_run(experiment_id=exp_id, run_name=stage, tags=owner_tags()) as run:
+    with mlflow.start_run(experiment_id=exp_id, run_name=name or stage, tags=owner_tags()) as run:
         mlflow.set_tags({"stage": stage, "git_commit": git_commit(root), **(tags or {})})
         mlflow.log_params(flatten(params))
+        if description:
+            describe(description)
         yield run
 
 
-def nested_run(name: str, parent: mlflow.ActiveRun, tags: Mapping[str, str] | None = None) -> mlflow.ActiveRun:
+def nested_run(name: str, parent: mlflow.ActiveRun, tags: Mapping[str, str] | None = None,
+               description: str | None = None) -> mlflow.ActiveRun:
     """A run nested in the stage's ``parent`` run (one per seed), with the owner tags from its start."""
+    extra = {NOTE_TAG: description} if description else {}
     return mlflow.start_run(run_name=name, nested=True, experiment_id=parent.info.experiment_id,
-                            tags={**owner_tags(), **(tags or {})})
+                            tags={**owner_tags(), **(tags or {}), **extra})
+
+
+def describe(text: str) -> None:
+    """Set the active run's description (Markdown; the UI shows tag ``mlflow.note.content`` as it)."""
+    mlflow.set_tag(NOTE_TAG, text)
+
+
+def log_metrics(values: Mapping[str, float], step: int | None = None, group: str | None = None,
+                model_id: str | None = None, dataset=None) -> dict[str, float]:
+    """Log ``values`` (the project's dotted keys) to the active run under their grouped MLflow names
+    (:mod:`pipeline.metric_names`: ``sim.score`` -> ``car/score``); returns what was logged. ``group``: the
+    section of keys without a dot; ``model_id``: the logged model the figures are of (MLflow 3 shows them on the
+    model's page, and a model of another run becomes an input of this one); ``dataset``: the dataset they were
+    computed on (:func:`log_dataset`)."""
+    from pipeline.metric_names import mlflow_names
+
+    named = mlflow_names(values, group)
+    if named:
+        mlflow.log_metrics(named, step=step, model_id=model_id, dataset=dataset)
+    return named
+
+
+def log_dataset(decoded: str | Path, context: str):
+    """Log the decoded dataset in ``decoded`` as an input of the active run, as MLflow's dataset link (name
+    ``reinvbc-decoded``, digest: the first 16 hex digits of :func:`pipeline.dataset.dataset_digest`, its rows: the
+    manifest, one per episode, source: the manifest file) — the same entity for every run that reads the same
+    files; returns it for :func:`log_metrics`. ``context``: what the run did with it (``decode``: wrote it,
+    ``training``: fitted on it)."""
+    import warnings
+
+    from pipeline.dataset import MANIFEST, dataset_digest, read_manifest
+
+    manifest = read_manifest(decoded)
+    with warnings.catch_warnings():  # two notes of MLflow's that do not apply to a manifest read from disk:
+        # a local path matches both of its local-file source types (they are one class), and its schema hint is
+        # about model inputs with missing integers (a manifest has none)
+        warnings.filterwarnings("ignore", "The specified dataset source can be interpreted in multiple ways")
+        warnings.filterwarnings("ignore", "Hint: Inferred schema contains integer column")
+        ds = mlflow.data.from_pandas(manifest, source=str((Path(decoded) / MANIFEST).resolve()),
+                                     name=DATASET_NAME, digest=dataset_digest(manifest)[:16])
+        mlflow.log_input(ds, context=context)
+    return ds
+
+
+def run_model(run_id: str) -> str | None:
+    """The id of the (first) model that run ``run_id`` logged (MLflow 3 ``LoggedModel``), or None."""
+    run = mlflow.MlflowClient().get_run(run_id)
+    outputs = run.outputs.model_outputs if run.outputs else []
+    return outputs[0].model_id if outputs else None
+
+
+def link_model(model_id: str | None) -> None:
+    """Record logged model ``model_id`` (of another run) as an input of the active run; nothing for None."""
+    if model_id:
+        from mlflow.entities import LoggedModelInput
+
+        mlflow.log_input(model=LoggedModelInput(model_id=model_id))
 
 
 def alias_version(model: str, alias: str):

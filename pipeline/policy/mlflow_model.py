@@ -13,6 +13,11 @@ import numpy as np
 
 
 class PolicyPyfunc(mlflow.pyfunc.PythonModel):
+    #: validated by the explicit tensor signature it is logged with (named tensors, which MLflow's type-hint
+    #: validation cannot express); MLflow's own switch for such models, so that defining the class does not print
+    #: its coloured "add type hints to predict" warning on every log and load
+    _skip_type_hint_validation = True
+
     def load_context(self, context) -> None:
         from pathlib import Path
 

@@ -8,6 +8,11 @@ term; the contract's own reward is logged beside it as ``reward_paper``), store 
 terminal)`` (rewards summed over ``n_step`` steps), update SAC on a batch of which ``recorded_share`` comes from
 the recorded braking steps (``recorded.py``) and the rest from the replay buffer; finished episodes (standstill,
 or ``h_max`` steps: a truncation, bootstrapped) restart.
+
+Two cadences report: every ``eval_every`` iterations a *check window* record (SAC statistics and finished episodes
+averaged over the window, plus ``evaluate``'s checks: the rows of ``learning_curves.csv``), and every
+:func:`curve_every` iterations a *curve point* (the same SAC statistics and episodes, over the last curve window
+only) — the training curves, at a cadence of about :data:`CURVE_UPDATES` SAC updates.
 """
 
 from __future__ import annotations
@@ -31,6 +36,9 @@ from pipeline.policy.recorded import RecordedTransitions
 from pipeline.policy.reward import Heading, reward_terms
 from pipeline.policy.sac import SAC, SACParams
 from pipeline.schema import param
+
+CURVE_UPDATES = 200  #: SAC updates per point of the training curves, at most (:func:`curve_every`)
+CURVE_POINTS_PER_CHECK = 5  #: curve points per check window, at least (short runs: tests, the tiny profile)
 
 
 @dataclass(frozen=True)
@@ -74,17 +82,32 @@ class PolicyTrainParams:
                              "steps last one cycle, recorded returns hold the contract's reward only)")
 
 
+def curve_every(p: PolicyTrainParams) -> int:
+    """Iterations per training-curve point: :data:`CURVE_UPDATES` SAC updates, or fewer so that every check window
+    (``eval_every``) holds at least :data:`CURVE_POINTS_PER_CHECK` points (paper profile: every 200 iterations,
+    500 points per seed; tiny: every 6)."""
+    return max(1, min(math.ceil(CURVE_UPDATES / p.updates_per_iteration), p.eval_every // CURVE_POINTS_PER_CHECK))
+
+
+def _means(rows: list[dict[str, float]]) -> dict[str, float]:
+    """Per key, the mean over ``rows`` (all with the same keys); {} for none."""
+    return {k: sum(d[k] for d in rows) / len(rows) for k in rows[0]} if rows else {}
+
+
 def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: float, wheelbase_m: float,
                  p: PolicyTrainParams, sp: SACParams, evaluate: Callable[[Policy], dict[str, float]] | None = None,
                  log: Callable[[int, dict[str, float], Policy], None] | None = None, progress: bool = True,
-                 recorded: EpisodeSet | None = None) -> tuple[SAC, list[dict[str, float]]]:
+                 recorded: EpisodeSet | None = None, curve: Callable[[int, dict[str, float]], None] | None = None
+                 ) -> tuple[SAC, list[dict[str, float]]]:
     """Train SAC in ``env``; returns the agent and the log records (per ``eval_every`` window).
 
     ``recorded`` (the training episodes) is needed when ``p.recorded_share > 0``: its braking steps fill that
     share of every batch.
 
     ``evaluate(policy)`` (e.g. the simulator check) adds its metrics to each window's record; ``log(iteration,
-    record, policy)`` sees every record with the policy as it is at that moment.
+    record, policy)`` sees every record with the policy as it is at that moment. ``curve(iteration, point)`` sees
+    every :func:`curve_every` iterations (and at the end of every check window) the SAC statistics and finished
+    episodes of the iterations since its last call; none before the first update or episode.
     """
     from tqdm import tqdm
 
@@ -124,6 +147,7 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
     ep_terms = {k: torch.zeros(env.b, device=env.device) for k in ("speed", "yaw", "slip", "heading", "paper")}
     finished: list[dict[str, float]] = []
     records, window_stats = [], []
+    every, since = curve_every(p), (0, 0)  # the curve window starts at these indices of window_stats, finished
     for it in tqdm(range(p.iterations), desc="sac", unit="it", disable=not progress):
         s = policy.state(augment(window, aug, p.aug_mode), heading.psi)
         if it < p.warmup_iterations:
@@ -162,16 +186,17 @@ def train_policy(env: ModelEnv, norm: dict[str, torch.Tensor], steering_ratio: f
         if it >= p.warmup_iterations:
             for _ in range(p.updates_per_iteration):
                 window_stats.append(agent.update(*batch()))
-        if (it + 1) % p.eval_every == 0 or it + 1 == p.iterations:
-            rec = {"iteration": it + 1}
-            if window_stats:
-                rec |= {k: sum(d[k] for d in window_stats) / len(window_stats) for k in window_stats[0]}
-            if finished:
-                rec |= {k: sum(d[k] for d in finished) / len(finished) for k in finished[0]}
+        check = (it + 1) % p.eval_every == 0 or it + 1 == p.iterations
+        if curve and (check or (it + 1) % every == 0):
+            if point := _means(window_stats[since[0]:]) | _means(finished[since[1]:]):
+                curve(it + 1, point)
+            since = (len(window_stats), len(finished))
+        if check:
+            rec = {"iteration": it + 1} | _means(window_stats) | _means(finished)
             if evaluate is not None:
                 rec |= evaluate(policy)
             records.append(rec)
             if log:
                 log(it + 1, rec, policy)
-            window_stats, finished = [], []
+            window_stats, finished, since = [], [], (0, 0)
     return agent, records

@@ -1,7 +1,8 @@
 """Stage ``collect``: the paper's 36-run campaign on the simulated test car, written as raw CAN logs.
 
 Outputs ``data/raw/<campaign>/`` (one log + run sheet per run, ``campaign.json``) and ``metrics/collect.json``;
-one MLflow run with the parameters, campaign metrics and the run sheets.
+one MLflow run (``collect <campaign> [<profile> <params digest>]``, with a description) with the parameters, the
+campaign metrics (``campaign/`` counts, ``<controller>/<surface>/`` means) and the run sheets.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import mlflow
 import numpy as np
 from tqdm import tqdm
 
-from pipeline import recovery, tracking
+from pipeline import recovery, run_names, tracking
 from pipeline.canbus.dbc import file_sha256, load_dbc
 from pipeline.canbus.encode import BusFaults
 from pipeline.canbus.recorder import record_run, run_sheet
@@ -63,11 +64,19 @@ def run(params_path: str | Path = "params.yaml", out_root: str | Path = "data/ra
             summary = summarise(cfg.campaign.name, sheets, metrics)
             write_json(tmp / "campaign.json", summary)
         write_json(metrics_path, summary["metrics"])
-        with tracking.stage_run("collect", {"collect": params.get("collect", {})},
-                                tags={"campaign": cfg.campaign.name}):
-            mlflow.log_metrics(summary["metrics"])
+        section = params.get("collect", {})
+        tags = {"campaign": cfg.campaign.name, **run_names.profile_tag(params_path)}
+        with tracking.stage_run("collect", {"collect": section}, tags=tags,
+                                name=run_names.run_name("collect", cfg.campaign.name, params_path, section)):
+            tracking.log_metrics(summary["metrics"], group="campaign")
             for sheet_file in sorted(out.glob("*.json")):
                 mlflow.log_artifact(str(sheet_file), artifact_path="run_sheets")
+            m = summary["metrics"]
+            tracking.describe(f"Simulated campaign `{cfg.campaign.name}` on the {cfg.campaign.track}: {m['n_runs']} "
+                              f"runs ({m['n_train']} train, {m['n_val']} validation; controllers "
+                              f"{', '.join(cfg.campaign.controllers)}), {m['n_frames']} CAN frames, written as "
+                              f"{cfg.log_format} logs + run sheets to `{out}` (the run sheets also as artefacts "
+                              f"`run_sheets/`); headline figures in `{metrics_path}`.")
     return summary
 
 

@@ -1,7 +1,9 @@
 """Stage ``decode``: raw CAN logs → validated 50 Hz Parquet dataset with manifest and quality report.
 
-Outputs ``data/decoded/`` and ``metrics/decode.json``; one MLflow run with the parameters, per-log quality
-counts, the dataset digest, the quality report and the manifest as an MLflow dataset.
+Outputs ``data/decoded/`` and ``metrics/decode.json``; one MLflow run (``decode <n> logs [params <digest>]``, with
+a description) with the parameters, the build's quality counts (``quality/``; per log: the ``quality/quality.json``
+artefact), the dataset digest, the quality report and the manifest as an MLflow dataset (``reinvbc-decoded``, the
+input the training runs link to).
 """
 
 from __future__ import annotations
@@ -46,20 +48,22 @@ def run(inputs: list[str | Path], cfg: DecodeConfig, out: str | Path, metrics_pa
     if track:  # MLflow (~1.5 s to import) loads only when the run is tracked
         import mlflow
 
-        from pipeline import tracking
+        from pipeline import run_names, tracking
 
-        with tracking.stage_run("decode", params_logged or {"decode": cfg.as_params()},
-                                tags={"dataset_digest": result.digest}):
-            mlflow.log_metrics({f"quality.{k}": v for k, v in counts.items()})
-            for r in result.reports:
-                stem = r["path"].replace("/", "_").replace(".", "_")
-                mlflow.log_metric(f"log.{stem}.frames", r["counts"].get("frames", 0))
+        section = params_logged or {"decode": cfg.as_params()}
+        with tracking.stage_run("decode", section, tags={"dataset_digest": result.digest},
+                                name=f"decode {counts['logs']} logs [params {run_names.params_digest(section)}]"):
+            tracking.log_metrics(counts, group="quality")
             out = Path(out)
             mlflow.log_artifact(str(out / "quality.json"), artifact_path="quality")
             mlflow.log_artifact(str(out / "quality.md"), artifact_path="quality")
             mlflow.log_artifact(str(out / MANIFEST), artifact_path="dataset")
             if len(result.manifest):
-                ds = mlflow.data.from_pandas(result.manifest, source=str((out / MANIFEST).resolve()),
-                                             name="reinvbc-decoded", digest=result.digest[:16])
-                mlflow.log_input(ds, context="decode")
+                tracking.log_dataset(out, context="decode")
+            tracking.describe(
+                f"Decoded {counts['logs']} logs from {', '.join(f'`{i}`' for i in inputs)}: {counts['accepted']} "
+                f"accepted, {counts['warnings']} with warnings, {counts['quarantined']} quarantined; "
+                f"{counts['episodes']} episodes on the 50 Hz grid in `{out}` (manifest, `quality.md`), dataset "
+                f"`{tracking.DATASET_NAME}` digest `{result.digest[:16]}`"
+                + (f"; counts in `{metrics_path}`." if metrics_path else "."))
     return result

@@ -14,10 +14,15 @@ Outputs ``data/eval/``:
 - ``campaign/``: the policy's in-distribution runs as raw CAN logs + run sheets (``reinvbc iterate`` adds them to
   the next dataset); ``results.json`` (every run's metrics), ``promotion.json/.md``.
 
-``metrics/evaluate.json`` has one key per suite x scenario x controller x metric, and the gap and robustness
-keys. One MLflow run tagged with the policy version and the training runs; the evaluated version gets alias
-``challenger``, and ``champion`` only when :func:`pipeline.evaluate.promote.decide` says so. The version is the
-one registered with the policy's weights (:func:`pipeline.stages.train_policy.registered`).
+``metrics/evaluate.json`` has the headline figures (:func:`pipeline.stages.headlines.evaluate`: promotion, the ABS
+bar, per suite the policy against ``abs``, one number per study); every run's metrics are in ``results.json`` and
+the tables. One MLflow run (``evaluate policy v<N> [<profile> <params digest>]``, with a description) with the
+headline figures logged on the evaluated version's model (MLflow 3 links the run to it as an input, and shows the
+figures on the model's page), the dynamics model as an input, every output as artefacts, and tags
+``policy_version``, ``promotion`` (``champion`` or ``challenger``) and ``promotion_reason``. The evaluated version
+gets alias ``challenger``, the same two tags, and ``champion`` only when :func:`pipeline.evaluate.promote.decide`
+says so (:mod:`pipeline.stages.registry`). The version is the one registered with the policy's weights
+(:func:`pipeline.stages.registry.registered`).
 """
 
 from __future__ import annotations
@@ -29,8 +34,9 @@ import mlflow
 import numpy as np
 from tqdm import tqdm
 
-from pipeline import recovery, tracking
+from pipeline import recovery, run_names, tracking
 from pipeline.canbus.build import decode_context
+from pipeline.canbus.dbc import file_sha256
 from pipeline.config import evaluate_config, load_params
 from pipeline.contract import DT_CONTROL, OBS_CHANNELS
 from pipeline.dynamics import checkpoint as dyn_checkpoint
@@ -40,8 +46,7 @@ from pipeline.evaluate.bar import markdown as bar_markdown
 from pipeline.evaluate.gap import GAP_FIELDS, gap_markdown, platform_gap
 from pipeline.evaluate.iteration import write_campaign
 from pipeline.evaluate.model_gap import model_gap_markdown, model_vs_sim
-from pipeline.evaluate.promote import Gates, decide
-from pipeline.evaluate.robustness import ROBUST_FIELDS, robustness_csv, robustness_markdown, robustness_rows
+from pipeline.evaluate.robustness import robustness_csv, robustness_markdown, robustness_rows
 from pipeline.evaluate.suites import IN_DIST, OUT_OF_DIST, SuiteRun, run_suite
 from pipeline.evaluate.tables import csv_text, markdown, read_paper, summarise
 from pipeline.evaluate.variants import PLATFORMS, ROBUSTNESS, on_platform, platform
@@ -50,13 +55,16 @@ from pipeline.plots import braking_figure, suite_bars
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy, PolicyController, rollout_act
 from pipeline.sim.controllers import make_controller
-from pipeline.stages.train_policy import REGISTERED_MODEL, registered
+from pipeline.stages import headlines
+from pipeline.stages.descriptions import evaluate_note
+from pipeline.stages.progress import say
+from pipeline.stages.promotion import PROMOTION_TAG, REASON_TAG, SCORE_TAG, apply_promotion, decide_promotion, promotion
+from pipeline.stages.registry import dynamics_source, registered
+
+__all__ = ["SCORE_TAG", "apply_promotion", "decide_promotion", "promotion", "run"]
 
 CONTROLLERS = ("policy", "abs", "rule", "no_control")
 PLOTTED = ("policy", "abs")  #: controllers with time-series plots
-METRICS = {"distance_m": "distance_m", "deviation_deg": "deviation_deg", "lock_time_s": "lock_time_s",
-           "stopping_efficiency": "efficiency"}  #: metric key -> summary (Cell) field
-SCORE_TAG = "ood_mean_efficiency"
 MODEL_GAP_STARTS = (0, 15)  #: model-vs-car starts: at brake onset, and 0.3 s later (steps of 20 ms)
 MODEL_GAP_DRAWS = 4  #: roll-outs per car run of a model that draws per episode (physics worlds, a latent)
 MODEL_GAP_REFERENCES = ("abs", "rule")  #: controllers also compared model vs car, in distribution, from the onset
@@ -99,32 +107,36 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
             bar.update()
         robust = robustness_rows(runs)
     bar.close()
+    if cfg.model_gap:
+        say("evaluate", f"model-vs-car gap: every policy episode again in the learned model ({dynamics})")
     model_gap = _model_gap(dynamics, policy, suites) if cfg.model_gap else None
 
-    tags = ({"policy_version": str(reg["version"]), "train_policy_run_id": reg["run_id"],
-             "dynamics_run_id": reg.get("dynamics_run_id", ""), "dataset_digest": reg.get("dataset_digest", "")}
+    tags = ({"policy_version": str(reg["version"]), "dataset_digest": reg.get("dataset_digest", "")}
             if reg else {"policy_version": "unregistered", "policy_dir": str(policy_dir)})
-    with tracking.stage_run("evaluate", {"evaluate": params.get("evaluate", {})}, tags=tags), \
+    tags |= run_names.profile_tag(params_path)
+    section = params.get("evaluate", {})
+    name = run_names.run_name("evaluate", f"policy v{reg['version']}" if reg else "unregistered policy", params_path,
+                              section)
+    say("evaluate", f"writing tables, plots{' and the campaign' if cfg.log_campaign else ''} to {out}")
+    with tracking.stage_run("evaluate", {"evaluate": section}, tags=tags, name=name), \
             atomic_dir(out, marker="promotion.json") as tmp:
-        flat = _write_suites(tmp, suites, paper)
-        verdict = Bar(cfg.max_deviation_deg).verdict(*(suites[n].results for n in (IN_DIST.name, OUT_OF_DIST.name)))
-        write_text(tmp / "bar.md", "\n\n".join(f"## {n}\n\n" + bar_markdown(suites[n].results, CONTROLLERS,
-                                                                             Bar(cfg.max_deviation_deg))
+        if cfg.model_gap:
+            tracking.link_model(dynamics_source(dynamics, file_sha256(Path(dynamics) / dyn_checkpoint.WEIGHTS))[1])
+        _write_suites(tmp, suites, paper)
+        the_bar = Bar(cfg.max_deviation_deg)
+        verdict = the_bar.verdict(*(suites[n].results for n in (IN_DIST.name, OUT_OF_DIST.name)))
+        write_text(tmp / "bar.md", "\n\n".join(f"## {n}\n\n" + bar_markdown(suites[n].results, CONTROLLERS, the_bar)
                                                for n in (IN_DIST.name, OUT_OF_DIST.name))
                    + f"\n\nThe ABS bar: {verdict}\n")
-        flat |= {f"bar.{k}": float(bool(v)) for k, v in verdict.items()}
         if gap is not None:
             write_text(tmp / "reality_gap.md", gap_markdown(gap, paper))
             write_text(tmp / "reality_gap.csv", _csv(gap, ("speed_kmh", *GAP_FIELDS)))
-            flat |= {f"reality_gap.{sc}.{k}": v for sc, g in gap.items() for k, v in g.items() if k != "speed_kmh"}
         if model_gap is not None:
             write_text(tmp / "model_gap.md", model_gap_markdown(model_gap))
             write_text(tmp / "model_gap.csv", _csv(model_gap, tuple(next(iter(model_gap.values())))))
-            flat |= {f"model_gap.{sc}.{k}": v for sc, g in model_gap.items() for k, v in g.items()}
         if robust is not None:
             write_text(tmp / "robustness.md", robustness_markdown(robust))
             write_text(tmp / "robustness.csv", robustness_csv(robust))
-            flat |= {f"robustness.{r['case']}.{k}": r[k] for r in robust for k in ROBUST_FIELDS[3:]}
         if cfg.log_campaign:
             db, smap, _, _ = decode_context(None, str(signals))
             (tmp / "campaign").mkdir()
@@ -134,19 +146,22 @@ def run(params_path: str | Path = "params.yaml", policy_dir: str | Path = "data/
         decision = decide_promotion(suites, cfg, reg)
         write_json(tmp / "promotion.json", decision)
         write_text(tmp / "promotion.md", decision["summary"] + "\n")
-        summary = {"promotion.score": decision["score"], "promotion.promoted": float(decision["promoted"])}
-        mlflow.log_metrics(flat | summary)
-        mlflow.set_tags({"promotion": "champion" if decision["promoted"] else "challenger"})
+        summary = headlines.evaluate(
+            {n: (the_bar.rows(r.results), [statistics.fmean(m["stopping_efficiency"] for m in row["policy"])
+                                       for row in r.results.values()]) for n, r in suites.items()},
+            verdict, decision, gap, model_gap, robust)
+        tracking.log_metrics(summary, model_id=reg.get("model_id") if reg else None)
+        mlflow.set_tags({PROMOTION_TAG: decision["promotion"], REASON_TAG: decision["promotion_reason"]})
         mlflow.log_artifacts(str(tmp))
-    write_json(metrics_path, flat | summary)
+        tracking.describe(evaluate_note(decision, summary, out, metrics_path))
+    write_json(metrics_path, summary)
     if reg:
         apply_promotion(decision)  # the registry changes only once every output is written
     return decision
 
 
-def _write_suites(tmp: Path, suites: dict[str, SuiteRun], paper: dict) -> dict[str, float]:
-    """Tables, bar charts, episode Parquet and time-series plots of the main suites; returns their metrics."""
-    flat = {}
+def _write_suites(tmp: Path, suites: dict[str, SuiteRun], paper: dict) -> None:
+    """Tables, bar charts, episode Parquet and time-series plots of the main suites."""
     for name, r in suites.items():
         cells = {sc: {c: summarise(reps) for c, reps in row.items()} for sc, row in r.results.items()}
         speeds = {sc: r.suite.speed(sc) for sc in r.suite.scenarios}
@@ -160,11 +175,6 @@ def _write_suites(tmp: Path, suites: dict[str, SuiteRun], paper: dict) -> dict[s
         for sc in r.suite.scenarios:
             for c in PLOTTED:
                 _timeseries(r, sc, c, tmp / "timeseries" / name / f"{sc}_{c}.png")
-        for sc, row in cells.items():
-            for c, x in row.items():
-                flat |= {f"{name}.{sc}.{c}.{k}": getattr(x, field) for k, field in METRICS.items()}
-                flat[f"{name}.{sc}.{c}.lockup"] = float(x.lockup)
-    return flat
 
 
 def _timeseries(r: SuiteRun, sc: str, controller: str, path: Path) -> None:
@@ -206,50 +216,3 @@ def _model_gap(dynamics: str | Path, policy: Policy, suites: dict[str, SuiteRun]
 def _csv(rows: dict[str, dict[str, float]], fields: tuple[str, ...]) -> str:
     head = "scenario," + ",".join(fields)
     return "\n".join([head, *(f"{sc}," + ",".join(f"{g[k]:.4f}" for k in fields) for sc, g in rows.items())]) + "\n"
-
-
-def decide_promotion(suites: dict[str, SuiteRun], cfg, reg: dict | None) -> dict:
-    """The promotion decision (nothing is written): gate the evaluated version on every scenario of both suites,
-    score it on the OOD suite against the current champion (:func:`pipeline.evaluate.promote.decide`)."""
-    version = str(reg["version"]) if reg else "unregistered"
-    candidate = {f"{name}/{sc}": row["policy"] for name, r in suites.items() for sc, row in r.results.items()}
-    ood = [k for k in candidate if k.startswith(OUT_OF_DIST.name + "/")]
-    champ = tracking.alias_version(REGISTERED_MODEL, "champion")
-    champ_score = float(champ.tags[SCORE_TAG]) if champ and SCORE_TAG in champ.tags else None
-    if champ and str(champ.version) == version:
-        champ_score = None  # re-evaluating the champion: the gates decide whether it stays
-    d = decide(candidate, tuple(candidate), champ_score, Gates(cfg.max_deviation_deg), score_on=ood)
-    before = f"version {champ.version} ({champ_score})" if champ else "none"
-    demoted = bool(champ and str(champ.version) == version and not d.promote)
-    summary = (f"reinvbc-policy version {version}: {'promoted to champion' if d.promote else 'stays challenger'}"
-               f"{' and loses champion' if demoted else ''} — OOD mean stopping efficiency {d.score:.3f}; champion "
-               f"before: {before}" + "".join(f"\n- {r}" for r in d.reasons))
-    if not reg:
-        summary = ("an unregistered policy folder: the gates and the score are computed, the registry is not touched"
-                   f" — OOD mean stopping efficiency {d.score:.3f}" + "".join(f"\n- {r}" for r in d.reasons))
-        return {"version": None, "promoted": False, "score": d.score, "demoted": False, "champion_before": None,
-                "reasons": list(d.reasons), "summary": summary}
-    return {"version": int(version), "promoted": d.promote, "score": d.score, "demoted": demoted,
-            "champion_before": int(champ.version) if champ else None, "reasons": list(d.reasons), "summary": summary}
-
-
-def apply_promotion(decision: dict) -> None:
-    """Write a decision to the registry: alias ``challenger``, score and verdict tags, ``champion`` when promoted
-    (a champion that fails its re-evaluation loses the alias). Called after every output is written."""
-    client = mlflow.MlflowClient()
-    version = str(decision["version"])
-    client.set_registered_model_alias(REGISTERED_MODEL, "challenger", version)
-    client.set_model_version_tag(REGISTERED_MODEL, version, SCORE_TAG, f"{decision['score']:.6f}")
-    client.set_model_version_tag(REGISTERED_MODEL, version, "promotion",
-                                 "champion" if decision["promoted"] else "rejected")
-    if decision["promoted"]:
-        client.set_registered_model_alias(REGISTERED_MODEL, "champion", version)
-    elif decision["demoted"]:
-        client.delete_registered_model_alias(REGISTERED_MODEL, "champion")
-
-
-def promotion(suites: dict[str, SuiteRun], cfg, reg: dict) -> dict:
-    """Decide and apply at once (see :func:`decide_promotion`, :func:`apply_promotion`)."""
-    decision = decide_promotion(suites, cfg, reg)
-    apply_promotion(decision)
-    return decision

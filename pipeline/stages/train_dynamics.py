@@ -3,10 +3,12 @@ braking car's equations for hydraulics, wheels and speed), its two baselines, an
 
 Outputs ``data/dynamics/`` (``model.pt`` + ``config.json``, ``validation.json``/``.md`` — with the closed-loop check
 from the brake onset, ``closed_loop.py`` — ``horizon_errors.csv``,
-roll-out figures, the causal-graph figure), ``metrics/dynamics.json``; one MLflow run with parameters, per-epoch
-losses, validation metrics, figures and the model as an MLflow pyfunc model (weights as artefacts, no pickle).
-The outputs hold no run id: the run is found by the weights' hash (tag ``weights_sha256``), so the same inputs
-and seed give the same files.
+roll-out figures, the causal-graph figure), ``metrics/dynamics.json`` (the headline errors,
+:func:`pipeline.stages.headlines.dynamics`); one MLflow run (``train_dynamics <graph> seed <s> [<profile> <params
+digest>]``, with a description) with the dataset as its input, parameters, per-epoch curves (``train/<model>/``,
+``valid/<model>/``), the headline errors (on the logged model, with the dataset), the full validation as artefacts,
+figures and the model as an MLflow pyfunc model (weights as artefacts, no pickle). The outputs hold no run id: the
+run is found by the weights' hash (tag ``weights_sha256``), so the same inputs and seed give the same files.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import mlflow
 import numpy as np
 import torch
 
-from pipeline import recovery, tracking
+from pipeline import recovery, run_names, tracking
 from pipeline.canbus.dbc import file_sha256
 from pipeline.config import dynamics_config, load_params
 from pipeline.dataset import dataset_digest, read_manifest
@@ -33,8 +35,11 @@ from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.train import fit_worlds, train
 from pipeline.dynamics.validate import GROUPS, HORIZONS, error_curve, metrics, plot_rollout, rollout
 from pipeline.fileio import atomic_dir, check_apart, write_json, write_text
+from pipeline.stages import headlines
 
 MODELS = ("causal_gru", "gru_one_step", "mlp_ensemble")
+#: an epoch record's key (``dynamics/train.py``) -> its curve's key, for model ``{m}``
+CURVES = {"train_nll": "train.{m}.nll", "horizon": "train.{m}.horizon", "val_rollout_error": "valid.{m}.rollout_error"}
 
 
 @recovery.claims("out", "metrics_path")
@@ -64,12 +69,16 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     def val_score(model) -> float:
         return metrics(replay(model), val_eps, cfg.h, norm.obs_std)["normalised_rmse@full"]
 
-    with tracking.stage_run("train_dynamics", {"dynamics": params.get("dynamics", {})},
-                            tags={"dataset_digest": digest, "device": device}), \
+    section = params.get("dynamics", {})
+    name = run_names.run_name("train_dynamics", f"{cfg.graph} seed {cfg.train.seed}", params_path, section)
+    tags = {"dataset_digest": digest, "device": device, **run_names.profile_tag(params_path)}
+    with tracking.stage_run("train_dynamics", {"dynamics": section}, tags=tags, name=name), \
             atomic_dir(out, marker=checkpoint.WEIGHTS) as tmp:
+        dataset = tracking.log_dataset(decoded, context="training")
+
         def log(prefix):
-            return lambda epoch, rec: mlflow.log_metrics(
-                {f"{prefix}.{k}": v for k, v in rec.items() if k != "epoch"}, step=epoch)
+            return lambda epoch, rec: tracking.log_metrics(
+                {CURVES[k].format(m=prefix): v for k, v in rec.items() if k in CURVES}, step=epoch)
 
         torch.manual_seed(cfg.train.seed)
         ours, history = train(DynamicsModel(mcfg, norm.state()), train_eps, cfg.train, val_score,
@@ -101,14 +110,18 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         write_text(tmp / "validation.md", comparison_table(results))
         _write_curves(tmp / "horizon_errors.csv", curves)
         draw(str(tmp / "causal_graph.png"), mcfg.graph)
-        flat = {f"{m}.{k}": v for m, r in results.items() for k, v in r.items()}
-        mlflow.log_metrics({k.replace("@", "_at_"): v for k, v in flat.items()})
         for f in ["validation.json", "validation.md", "horizon_errors.csv", "causal_graph.png"]:
             mlflow.log_artifact(str(tmp / f))
         mlflow.log_artifacts(str(tmp / "plots"), artifact_path="plots")
-        log_pyfunc(tmp, ours)
-    summary = {f"{m}.{k}": v for m, r in results.items() for k, v in r.items()
-               if k.endswith("@full") or k.startswith(("final", "stop", "closed_loop"))}
+        summary = headlines.dynamics(results)
+        tracking.log_metrics(summary, model_id=log_pyfunc(tmp, ours).model_id, dataset=dataset)
+        best = " · ".join(f"{m} {r['normalised_rmse@full']:.3g}" for m, r in results.items())
+        tracking.describe(f"Trained the `{cfg.graph}` dynamics model (seed {cfg.train.seed}, up to "
+                          f"{cfg.train.epochs} epochs{', with both baselines' if cfg.baselines else ''}) on "
+                          f"{len(train_eps)} training episodes of dataset `{digest[:16]}`, validated on "
+                          f"{len(val_eps)}: normalised RMSE over the full roll-out {best}. Model in `{out}` "
+                          f"(`model.pt`, `validation.md`), logged as model `dynamics_model`; headline figures in "
+                          f"`{metrics_path}`, every validation figure in the artefact `validation.json`.")
     write_json(metrics_path, summary)
     return results
 
@@ -159,8 +172,8 @@ def _write_curves(path: Path, curves: dict[str, np.ndarray]) -> None:
             w.writerow([k + 1, *[("" if k >= len(c) or np.isnan(c[k]) else f"{c[k]:.5f}") for c in curves.values()]])
 
 
-def log_pyfunc(folder: Path, model: DynamicsModel) -> None:
-    """The model as an MLflow pyfunc model from code, with a tensor signature."""
+def log_pyfunc(folder: Path, model: DynamicsModel):
+    """The model as an MLflow pyfunc model from code, with a tensor signature; returns MLflow's ``ModelInfo``."""
     from mlflow.models import infer_signature
 
     h = model.cfg.h
@@ -168,8 +181,8 @@ def log_pyfunc(folder: Path, model: DynamicsModel) -> None:
                "driver_next": np.zeros((1, 18), np.float32)}
     signature = infer_signature(example, np.zeros((1, 18), np.float32))
     code = Path(__file__).resolve().parents[1] / "dynamics" / "mlflow_model.py"
-    with warnings.catch_warnings():  # MLflow nags about type hints and input examples; the signature is explicit
+    with warnings.catch_warnings():  # MLflow nags about input examples; the signature is explicit
         warnings.simplefilter("ignore", UserWarning)
-        mlflow.pyfunc.log_model(name="dynamics_model", python_model=str(code),
+        return mlflow.pyfunc.log_model(name="dynamics_model", python_model=str(code),
                                 artifacts={"model_dir": str(folder)}, signature=signature,
                                 pip_requirements=["torch==2.13.0", "numpy"])

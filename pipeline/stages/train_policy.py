@@ -6,28 +6,29 @@ says which: best by the ABS bar on the simulator check, best check score or best
 model return (or, for ``output: model``, by check score) in ``by_model_return/`` (``by_sim_check/``),
 ``learning_curves.csv`` (every window of every seed), ``learning_curves.png`` (mean +- SE across seeds),
 ``checks.json``/``checks.md`` (the selected policy and the baselines scored in the simulator and in the model,
-from the same starts) — and ``metrics/policy.json``. One MLflow run with a nested
-run per seed (per-window losses, temperature, entropy, reward terms, simulator checks), the selected policy as an
-MLflow pyfunc model registered as a new version of ``reinvbc-policy`` — unless a version with the same files
-exists (tags ``weights_sha256``, ``config_sha256``): then the stage names that one. The outputs hold no run id or
-version: the dynamics model is named by its weights' hash (``dynamics_sha256``), and ``evaluate`` finds the
-registered version by the policy's (the same inputs and seeds give the same files; nothing downstream reruns).
+from the same starts) — and ``metrics/policy.json`` (the headline figures, :func:`pipeline.stages.headlines.policy`).
+One MLflow run (``train_policy seeds 3,4 → v<N> [<profile> <params digest>]``, with a description; inputs: the
+dataset and the dynamics model it trains in) with a nested run per seed (``train_policy seed 3 [...]``: the
+training curves ``sac/``, ``episode/`` every few hundred updates, the checks ``car/``, ``model/`` every check
+window), the selected policy as an MLflow pyfunc model registered as a new version of ``reinvbc-policy`` — unless
+a version with the same files exists (tags ``weights_sha256``, ``config_sha256``): then the stage names that one —
+and the headline figures on that model. The outputs hold no run id or version: the dynamics model is named by its
+weights' hash (``dynamics_sha256``), and ``evaluate`` finds the registered version by the policy's (the same inputs
+and seeds give the same files; nothing downstream reruns). Progress lines on stderr name the phases without a
+progress bar.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
-import warnings
 from pathlib import Path
 
 import mlflow
-import numpy as np
 import torch
 
-from pipeline import recovery, tracking
+from pipeline import recovery, run_names, tracking
 from pipeline.canbus.dbc import file_sha256
 from pipeline.config import load_params, policy_config
 from pipeline.dataset import dataset_digest, read_manifest
@@ -40,10 +41,16 @@ from pipeline.policy.act import Policy, rollout_act
 from pipeline.policy.check import SimCheck, bar_score, target
 from pipeline.policy.curves import CURVE_KEYS, plot_curves
 from pipeline.policy.model_check import model_returns
-from pipeline.policy.train import train_policy
+from pipeline.policy.train import curve_every, train_policy
 from pipeline.sim.controllers import make_controller
+from pipeline.stages import headlines
+from pipeline.stages.descriptions import policy_note, seed_note
+from pipeline.stages.progress import say
+from pipeline.stages.registry import REGISTERED_MODEL, dynamics_source, log_and_register, registered, version_model
 
-REGISTERED_MODEL = "reinvbc-policy"
+__all__ = ["REGISTERED_MODEL", "BestTracker", "checks_table", "log_and_register", "registered", "run"]
+STAGE = "train_policy"
+CHECKS = ("sim.", "model.")  #: a check window's keys from ``evaluate`` (the rest of its record: the curves')
 BASELINES = ("rule", "no_control", "abs")
 MODEL_CHECK_EPISODES = 256  #: model episodes per controller in the model-vs-simulator ranking
 #: fixed model start windows on which every window's deterministic policy is scored (``model.*`` in the curves):
@@ -63,14 +70,18 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     cfg = policy_config(params)
     torch.set_num_threads(cfg.threads)
     device = cfg.resolved_device()
+    say(STAGE, f"loading the dynamics model ({dynamics}) and the training episodes ({decoded}), device {device}")
     model = dyn_checkpoint.load(dynamics, device)
     train_eps = load_split(decoded, "train")
     digest = dataset_digest(read_manifest(decoded))
     norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
     check = SimCheck.of(cfg)
+    say(STAGE, f"{len(train_eps)} training episodes; checking {', '.join(BASELINES)} on the simulated car at "
+               f"{cfg.check_speed_kmh:g} km/h (the references of every check window)")
     baselines = {name: check.baseline(name) for name in BASELINES}
     provenance = {"dataset_digest": digest, "dynamics_sha256": file_sha256(Path(dynamics) / dyn_checkpoint.WEIGHTS)}
-    links = {**provenance, "dynamics_run_id": _dynamics_run(dynamics, provenance["dynamics_sha256"])}  # MLflow only
+    dyn_run, dyn_model = dynamics_source(dynamics, provenance["dynamics_sha256"])
+    links = {**provenance, "dynamics_run_id": dyn_run}  # the version's tags (``reinvbc pull``'s provenance)
     # the same starts for every window and seed; an env of its own, so that scoring leaves training's draws alone
     window_env = ModelEnv(model, train_eps, model.cfg.h, MODEL_WINDOW_EPISODES, cfg.train.h_max, seed=0,
                           device=device, braking_starts=True)
@@ -85,29 +96,43 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         return with_bar(check.policy(policy)) | model_returns(window_env, rollout_act(policy), cfg.steering_ratio,
                                                               cfg.wheelbase_m)
 
-    with tracking.stage_run("train_policy", {"policy": params.get("policy", {})},
-                            tags={**links, "device": device}) as parent, \
+    section, every, seeds = params.get("policy", {}), curve_every(cfg.train), ",".join(map(str, cfg.seeds))
+    name = run_names.run_name(STAGE, f"seeds {seeds}", params_path, section)  # a seed's own run: "seed 3"
+    profile = run_names.profile_tag(params_path)
+    tags = {**provenance, "device": device, **profile}
+    with tracking.stage_run(STAGE, {"policy": section}, tags=tags, name=name) as parent, \
             atomic_dir(out, marker=checkpoint.WEIGHTS) as tmp:
+        dataset = tracking.log_dataset(decoded, context="training")
+        tracking.link_model(dyn_model)
         rows, best = [], {}
-        for seed in cfg.seeds:
-            with tracking.nested_run(f"train_policy.seed{seed}", parent,
-                                     {"stage": "train_policy", "seed": str(seed), **links}):
+        for n, seed in enumerate(cfg.seeds, 1):
+            say(STAGE, f"seed {seed} ({n} of {len(cfg.seeds)}): {cfg.train.iterations} iterations, curve points "
+                       f"every {every}, checks every {cfg.train.eval_every}")
+            with tracking.nested_run(run_names.run_name(STAGE, f"seed {seed}", params_path, section), parent,
+                                     {"stage": STAGE, "seed": str(seed), **provenance, **profile},
+                                     description=seed_note(cfg, seed, every, out)):
                 env = ModelEnv(model, train_eps, model.cfg.h, cfg.train.envs, cfg.train.h_max, sample=cfg.model_sample,
                                seed=seed, device=device, braking_starts=True)
                 tracker = BestTracker()
 
                 def log(iteration: int, rec: dict[str, float], policy: Policy, tracker=tracker) -> None:
-                    mlflow.log_metrics({k: v for k, v in rec.items() if k != "iteration"}, step=iteration)
+                    tracking.log_metrics({k: v for k, v in rec.items() if k.startswith(CHECKS)}, step=iteration)
                     tracker.update(iteration, rec, policy)
+
+                def curve(iteration: int, point: dict[str, float]) -> None:
+                    tracking.log_metrics(point, step=iteration)
 
                 _, records = train_policy(env, norm, cfg.steering_ratio, cfg.wheelbase_m,
                                           dataclasses.replace(cfg.train, seed=seed), cfg.sac,
-                                          evaluate=evaluate, log=log, recorded=train_eps)
+                                          evaluate=evaluate, log=log, recorded=train_eps, curve=curve)
                 rows += [{"seed": seed, **r} for r in records]
                 best[seed] = tracker
         chosen_seed = min(best, key=lambda s: best[s].score(cfg.output))
         chosen = best[chosen_seed]
         other = "sim" if cfg.output == "model" else "model"
+        say(STAGE, f"selected seed {chosen_seed} at iteration {chosen.summary(cfg.output)['iteration']} (by "
+                   f"{BY[cfg.output]}); checking it and {', '.join(BASELINES)} on the car and in the model "
+                   f"({MODEL_CHECK_EPISODES} model episodes each)")
         extra = {**provenance, "seeds": list(cfg.seeds), "seed": chosen_seed, "selected_by": cfg.output,
                  "steering_ratio": cfg.steering_ratio, "wheelbase_m": cfg.wheelbase_m}
         checkpoint.save(chosen.policy(cfg.output), tmp, cfg.sac.hidden,
@@ -127,41 +152,25 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         (tmp / "checks.md").write_text(checks_table(scores))
         result = {f"{c}.{k}": v for c, res in scores.items() for k, v in res.items()}
         result |= {"policy.iteration": chosen.summary(cfg.output)["iteration"]}
-        mlflow.log_metrics({k: v for k, v in result.items() if k.startswith("policy.")})
-        mlflow.log_metrics({f"baseline.{k}": v for k, v in result.items() if k.startswith(BASELINES)})
         for f in ("learning_curves.csv", "learning_curves.png", "checks.json", "checks.md", "config.json"):
             mlflow.log_artifact(str(tmp / f))
         digests = checkpoint.digests(tmp)
         same = tracking.find_version(REGISTERED_MODEL, digests)  # these very files, registered by an earlier run
+        say(STAGE, f"the same files as {REGISTERED_MODEL} version {same.version}: not registered again" if same else
+                   f"logging the policy to MLflow and registering it as a new version of {REGISTERED_MODEL}")
         version = int(same.version) if same else log_and_register(
             tmp, final, {**links, "selected_by": cfg.output, "train_policy_run_id": parent.info.run_id})
         mlflow.set_tags({**digests, "registered_version": str(version),
                          "registered_by_run": same.run_id if same else parent.info.run_id})
         result["policy.registered_version"] = float(version)
-    write_json(metrics_path, result)
+        summary = headlines.policy(result)
+        mv = mlflow.MlflowClient().get_model_version(REGISTERED_MODEL, str(version))
+        tracking.log_metrics(summary, model_id=version_model(mv), dataset=dataset)
+        tracking.describe(policy_note(result, cfg, chosen_seed, version, bool(same), out, metrics_path, digest))
+        mlflow.MlflowClient().update_run(parent.info.run_id, name=run_names.run_name(
+            STAGE, f"seeds {seeds} → v{version}", params_path, section))  # what it produced, once known
+    write_json(metrics_path, summary)
     return result
-
-
-def registered(policy_dir: str | Path) -> dict | None:
-    """The version of ``reinvbc-policy`` registered with the files in ``policy_dir`` (by the hashes of its weights
-    and config, ``checkpoint.digests``) and the runs behind it, or None for a folder never registered (a bench
-    run's)."""
-    tracking.configure()
-    mv = tracking.find_version(REGISTERED_MODEL, checkpoint.digests(policy_dir))
-    return None if mv is None else {
-        "version": int(mv.version), "run_id": mv.tags.get("train_policy_run_id", mv.run_id),
-        "dynamics_run_id": mv.tags.get("dynamics_run_id", ""), "dataset_digest": mv.tags.get("dataset_digest", "")}
-
-
-def _dynamics_run(dynamics: str | Path, weights: str) -> str:
-    """The id of the ``train_dynamics`` run that wrote these weights (its ``weights_sha256`` tag); a folder written
-    before the tag existed names it in its config; ``unknown`` when neither says."""
-    tracking.configure()
-    found = tracking.find_run("train_dynamics", tracking.WEIGHTS_TAG, weights)
-    if found is None:
-        doc = json.loads((Path(dynamics) / dyn_checkpoint.CONFIG).read_text())
-        found = doc.get("mlflow_run_id", "unknown")
-    return found
 
 
 class BestTracker:
@@ -215,7 +224,7 @@ def checks_table(scores: dict[str, dict[str, float]]) -> str:
         pol = scores["policy"]
         verdict = ", ".join(f"{s} {'yes' if pol[f'target.{s}'] else 'no'} ({pol[f'target.margin_{s}']:+.2f} m)"
                             for s in (k.removeprefix("target.margin_") for k in pol if k.startswith("target.margin_")))
-        out.append(f"\nShorter than both rule and no_control (the policy issue's target): {verdict}.")
+        out.append(f"\nShorter than both rule and no_control (the target): {verdict}.")
     return "\n".join(out) + "\n"
 
 
@@ -226,23 +235,3 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
         w = csv.DictWriter(f, keys, restval="")
         w.writeheader()
         w.writerows(rows)
-
-
-def log_and_register(folder: Path, policy: Policy, tags: dict[str, str]) -> int:
-    """Log the policy as a pyfunc model from code with a tensor signature; register a new version, created with
-    ``tags`` and the SHA-256 of its ``policy.pt`` and ``config.json`` (``checkpoint.digests``: what ``reinvbc pull``
-    and the bundles are checked against, ``deploy/anchor.py``)."""
-    from mlflow.models import infer_signature
-
-    example = np.zeros((1, policy.h, 18), np.float32)
-    signature = infer_signature({"window": example}, np.zeros((1, 4), np.int64))
-    code = Path(__file__).resolve().parents[1] / "policy" / "mlflow_model.py"
-    digests = checkpoint.digests(folder)  # of the files as logged: a copy altered later no longer matches
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        info = mlflow.pyfunc.log_model(name="policy", python_model=str(code),
-                                       artifacts={"policy_dir": str(folder)}, signature=signature,
-                                       pip_requirements=["torch==2.13.0", "numpy"])
-    mv = mlflow.register_model(info.model_uri, REGISTERED_MODEL,
-                               tags={**{k: str(v) for k, v in tags.items()}, **digests})
-    return int(mv.version)

@@ -81,7 +81,7 @@ def test_bandit_learns_the_one_rewarded_joint_action(net):
     assert int(probs.argmax()) == best and float(probs[0, best]) > 0.3
     assert agent.act(_states(1, 0), deterministic=True).tolist() == [[2, 0, 1, 3]]
     # the terminal Q of the best action approaches its reward (no bootstrap at a terminal)
-    assert float(agent.q1(_states(1, 0))[0, best]) == pytest.approx(1.0, abs=0.15)
+    assert float(agent.q1(_states(1, 0)).detach()[0, best]) == pytest.approx(1.0, abs=0.15)
 
 
 @pytest.mark.parametrize("fraction,rises", [(0.999, True), (0.01, False)])

@@ -17,7 +17,7 @@ from pipeline.policy.model_check import model_returns
 from pipeline.policy.nets import Actor
 from pipeline.policy.reward import reward_terms
 from pipeline.policy.sac import SACParams
-from pipeline.policy.train import PolicyTrainParams, train_policy
+from pipeline.policy.train import CURVE_UPDATES, PolicyTrainParams, curve_every, train_policy
 from pipeline.sim.controllers import make_controller
 from pipeline.stages.train_policy import BestTracker, checks_table
 
@@ -59,6 +59,33 @@ def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episode
             assert r["reward_paper"] == pytest.approx(terms, abs=1e-3)
         assert 1 <= r["length"] <= 30 and r["reward_speed"] < 0 and r["reward_slip"] <= 0
         assert (r["reward_heading"] < 0) == bool(design)
+
+
+def test_training_curves_come_between_the_checks_and_leave_the_check_records_alone(model, episodes):
+    """``curve``: a point every ``curve_every`` iterations and at every check window's end, each averaging only the
+    updates and episodes since the point before; the check records (``learning_curves.csv``) are the same with or
+    without it."""
+    p = PolicyTrainParams(envs=8, iterations=60, warmup_iterations=10, h_max=30, eval_every=30, buffer=1024)
+    norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
+    points = []
+
+    def run(curve=None):
+        env = ModelEnv(model, episodes[0], 20, 8, h_max=30, braking_starts=True, seed=0)
+        return train_policy(env, norm, 15.5, 2.68, p, SACParams(hidden=(16,), batch=16), progress=False,
+                            curve=curve)[1]
+
+    plain, with_curve = run(), run(lambda it, point: points.append((it, point)))
+    assert plain == with_curve and [r["iteration"] for r in plain] == [30, 60]
+    assert curve_every(p) == 6 and [it for it, _ in points] == [12, 18, 24, 30, 36, 42, 48, 54, 60]  # 6: warm-up
+    assert all({"critic_loss", "actor_loss", "alpha", "entropy", "q"} <= set(pt) for _, pt in points)
+    assert not any(k.startswith(("sim.", "model.")) for _, pt in points for k in pt)
+    # a check window's SAC means are the curve points' means, weighted by their updates (6 each, 2 in the first)
+    first = [pt["critic_loss"] for it, pt in points if it <= 30]
+    assert plain[0]["critic_loss"] == pytest.approx((2 * first[0] + 6 * sum(first[1:])) / 20)
+    # paper scale: a point every CURVE_UPDATES updates; short check windows get 5 points at least
+    assert curve_every(PolicyTrainParams(iterations=100_000, eval_every=2000)) == CURVE_UPDATES
+    assert curve_every(PolicyTrainParams(eval_every=2000, updates_per_iteration=4)) == CURVE_UPDATES // 4
+    assert curve_every(PolicyTrainParams(eval_every=3)) == 1
 
 
 def test_a_held_choice_stays_for_its_steps_and_is_one_transition(model, episodes, monkeypatch):
