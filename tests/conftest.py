@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -18,6 +20,17 @@ TOYOTA_SIGNALS = PROJECT_FIXTURES / "dbc" / "toyota_signals.yaml"  #: its signal
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("DO_NOT_TRACK", "1")
+
+
+def copy_project(dst: Path) -> None:
+    """Copy this checkout's files into ``dst`` as git sees them (tracked, and untracked but not ignored): no data,
+    no store, no venv."""
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.split()
+    for f in files:
+        if (ROOT / f).is_file():
+            (dst / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / f, dst / f)
 
 
 @pytest.fixture
@@ -93,3 +106,4 @@ def norm(episodes):
     from pipeline.dynamics.data import Normaliser
 
     return Normaliser.fit(episodes[0]).state()
+

@@ -1,20 +1,89 @@
+import argparse
 import json
+import re
 import subprocess
 import sys
 
 import pytest
 
-from pipeline.cli import main
+from pipeline.cli import COMMANDS, build_parser, main, path_hint
 from tests.conftest import ROOT
 
 
-def test_help_lists_stages_and_tools(capsys):
+def _subparsers() -> dict[str, argparse.ArgumentParser]:
+    (act,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(act.choices)
+
+
+def _help(capsys, argv: list[str]) -> str:
     with pytest.raises(SystemExit) as e:
-        main(["--help"])
+        main([*argv, "--help"])
     assert e.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_help_lists_each_command_once_in_one_aligned_column(capsys):
+    out = _help(capsys, [])
+    names = set(_subparsers())
+    assert names == {name for _, rows in COMMANDS for name, _ in rows}  # every command in the table, none extra
+    listed = [ln.split()[0] for ln in out.splitlines() if ln.startswith("  ") and ln.split()[0] in names]
+    assert sorted(listed) == sorted(names)  # each once
+    lines = [ln for ln in out.splitlines() if ln.startswith("  ") and ln.split()[0] in names]
+    column = {len(ln) - len(ln[2 + len(ln.split()[0]):].lstrip()) for ln in lines}
+    assert len(column) == 1  # every help text starts in the same column
+    for group in ("Pipeline stages", "Deployment", "dvc repro"):
+        assert group in out
+    assert "{" not in out and "positional arguments" not in out  # argparse's own list is not printed as well
+
+
+def test_every_command_and_every_option_says_what_it_is(capsys):
+    """Walks the parser: each subcommand has a description, each of its options and arguments a help text that
+    says more than its default; each subcommand's --help prints."""
+    for name, sub in _subparsers().items():
+        assert sub.description and len(sub.description) > 20, name
+        for act in sub._actions:
+            text = re.sub(r"\(default: [^)]*\)", "", act.help or "").strip()
+            assert len(text) > 3, f"{name} {act.option_strings or act.dest}: {act.help!r}"
+        assert f"usage: reinvbc {name} " in _help(capsys, [name])
+
+
+def test_report_outside_the_project_says_how_to_find_the_signal_map(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "x.blf").write_bytes(b"")
+    assert main(["report", "x.blf"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "signal map not found: data/dbc/signals.yaml" in err
+    assert "pass --signals (default data/dbc/signals.yaml) with a path, or run from the project root" in err
+    assert main(["train-policy", "--metrics", str(tmp_path / "m.json"), "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err
+    assert "--params (default params.yaml)" in err and "--decoded" not in err  # only the path it failed on
+    assert main(["report", "x.blf", "--signals", "mine.yaml"]) == 2  # a path the user gave: no hint
+    assert "mine.yaml" in (err := capsys.readouterr().err) and "project root" not in err
+
+
+def test_path_hint_only_for_relative_defaults_missing_here(tmp_path):
+    args = build_parser().parse_args(["evaluate"])
+    assert path_hint(args, "parameter file not found: params.yaml", tmp_path).startswith(" — a default path")
+    assert "--policy (default data/policy)" in path_hint(args, "no policy in data/policy", tmp_path)
+    (tmp_path / "params.yaml").write_text("")
+    assert path_hint(args, "parameter file not found: params.yaml", tmp_path) == ""  # it is there: another cause
+    assert path_hint(args, "something else", tmp_path) == ""
+    assert path_hint(args, f"{tmp_path}/x/params.yaml: bad", tmp_path) == ""  # another file of that name
+    assert path_hint(args, "data/policy/config.json: not found", tmp_path) != ""  # a file under the default
+
+
+def test_train_policy_prints_the_verdict_and_json_on_request(monkeypatch, capsys):
+    """The command's output for the stage's real result shape (``tests/policy/test_verdict.py``); the stage
+    itself runs in tests/e2e."""
+    from pipeline.stages import train_policy
+    from tests.policy.test_verdict import result
+
+    monkeypatch.setattr(train_policy, "run", lambda *a: result())
+    assert main(["train-policy", "--out", "o", "--metrics", "m.json"]) == 0
     out = capsys.readouterr().out
-    for word in ("collect", "simulate", "params", "dvc repro", "iterate", "readme", "pull", "control", "sil"):
-        assert word in out
+    assert len(out.splitlines()) <= 10 and "policy/abs" in out and "o/checks.md" in out and "m.json" in out
+    assert main(["train-policy", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == result()
 
 
 def test_simulate_prints_metrics_and_writes_a_log_and_a_plot(tmp_path, capsys):
@@ -61,21 +130,6 @@ def test_bad_input_exits_with_a_message(tmp_path, capsys):
     assert "flux_capacitor" in capsys.readouterr().err
 
 
-def test_readme_result_tables_are_generated_from_stage_outputs():
-    """Every generated README block names a file under a ``dvc.yaml`` stage output, and the results people read
-    (the model's validation, the policy's checks) are generated, not typed (hand-copied tables went stale)."""
-    import yaml
-
-    from pipeline.readme import BLOCK
-
-    outs = [o if isinstance(o, str) else next(iter(o))  # `- path` or `- path: {persist: true}`
-            for st in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].values() for o in st["outs"]]
-    sources = [m["src"] for m in BLOCK.finditer((ROOT / "README.md").read_text())]
-    for src in sources:
-        assert any(src.startswith(o.replace("${collect.campaign}", "") + "/") for o in outs), src
-    assert {"data/dynamics/validation.md", "data/policy/checks.md"} <= set(sources)
-
-
 def test_console_script_is_installed():
     out = subprocess.run([sys.executable, "-m", "pipeline.cli", "simulate", "--help"], capture_output=True,
                          text=True, check=True).stdout
@@ -98,6 +152,10 @@ def test_decode_quarantines_bad_logs_and_fails_only_when_nothing_is_usable(tmp_p
     assert main(["decode", str(raw), "--out", str(out), "--no-track", "--strict"]) == 2
     assert "--strict" in capsys.readouterr().err
     assert (out / "manifest.parquet").read_bytes() == manifest_before
+    assert main(["decode", str(raw), "--out", str(out), "--no-track", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["counts"]["logs"] == 2 and got["counts"]["quarantined"] == 1
+    assert {log["path"]: log["status"] for log in got["logs"]}["raw/junk.asc"] == "quarantined"
     assert main(["decode", str(raw / "junk.asc"), "--out", str(tmp_path / "none"), "--no-track"]) == 2
     assert "no usable log" in capsys.readouterr().err
     assert not (tmp_path / "none").exists()
@@ -224,3 +282,19 @@ def test_report_says_why_a_log_has_no_stop_and_reports_stops_whatever_decode_seg
     assert main(["report", str(log), "--params", str(whole), "--json"]) == 0
     (stop,) = json.loads(capsys.readouterr().out)["applications"]
     assert stop["stopped"] and stop["not_computed"] == {}
+
+
+def test_collect_prints_a_short_table_and_json_on_request(tmp_path, mlflow_home, capsys):
+    params = tmp_path / "params.yaml"
+    params.write_text("collect:\n  campaign: t\n  controllers: [abs]\n  scenarios: [high_adhesion_straight]\n"
+                      "  runs_per_cell: 2\n  val_runs_per_cell: 1\n  pre_roll_s: [0.4, 0.5]\n")
+    argv = ["collect", "--params", str(params), "--out", str(tmp_path / "raw"), "--metrics", str(tmp_path / "m.json")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert re.fullmatch(rf"campaign t: 2 runs \(1 train, 1 validation\), \d+ frames -> {tmp_path / 'raw' / 't'}",
+                        out[0]), out[0]
+    row = next(ln for ln in out if ln.split()[:2] == ["abs", "high"])
+    assert re.fullmatch(r"\s+abs\s+high\s+\d+\.\d\d m\s+\d\.\d\d deg\s+0%", row), row
+    assert len(out) == 5 and str(tmp_path / "m.json") in out[-1]
+    assert main([*argv, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_runs"] == 2

@@ -166,7 +166,7 @@ def _fill_status(name: str, values: dict[str, float], obs: np.ndarray, cmd: np.n
         "GndSpd_Valid": 1,
         "BrkLightSw": int(f_brake > 10.0),
         "MasterCylPress": float(extras.get("master_pressure", 0.0)),
-        "ValveCmd_Mode": int(extras.get("valve_mode", np.any(cmd != 3))),  # 0 passive, 1 active, 2 fallback
+        "ValveCmd_Mode": int(extras.get("valve_mode", np.any(cmd != 3))),  # 0 passive, 1 active, 2 safe mode
         "PumpMotorOn": int(np.any(cmd == 2)),
         "ValveTemp": 35.0,
         "SupplyVoltage": 13.8,

@@ -56,7 +56,11 @@ class UntracedError(ValueError):
     """A bundle or download that cannot be traced to its registered version."""
 
 
-class UnverifiedBundleWarning(UserWarning):
+class LoudWarning(UserWarning):
+    """A warning the command line prints as one line (:func:`loud_warnings`): something used against a check."""
+
+
+class UnverifiedBundleWarning(LoudWarning):
     """An untraced bundle used anyway (``--unverified``)."""
 
 
@@ -128,13 +132,14 @@ def allow(error: UntracedError, unverified: bool) -> str:
 
 @contextmanager
 def loud_warnings(prefix: str) -> Iterator[None]:
-    """Every :class:`UnverifiedBundleWarning` inside, as one line ``PREFIX: WARNING: ...`` on stderr."""
+    """Every :class:`LoudWarning` inside (an unverified bundle, a version pulled unpromoted), as one line
+    ``PREFIX: WARNING: ...`` on stderr."""
     with warnings.catch_warnings():
-        warnings.simplefilter("always", UnverifiedBundleWarning)
+        warnings.simplefilter("always", LoudWarning)
         shown = warnings.showwarning
 
         def show(message, category, filename, lineno, file=None, line=None) -> None:
-            if issubclass(category, UnverifiedBundleWarning):
+            if issubclass(category, LoudWarning):
                 print(f"{prefix}: WARNING: {message}", file=sys.stderr, flush=True)
             else:
                 shown(message, category, filename, lineno, file, line)

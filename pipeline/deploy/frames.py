@@ -22,7 +22,7 @@ from pipeline.contract import ACTION_CHANNELS, PHYSICAL_RANGE
 
 COMMAND_MESSAGE = "HCU_VALVE_CMD"
 MODE_SIGNAL = "ValveCmd_Mode"
-MODE_PASSIVE, MODE_ACTIVE, MODE_FALLBACK = 0, 1, 2  #: ValveCmd_Mode: no control / policy / safe mode
+MODE_PASSIVE, MODE_ACTIVE, MODE_SAFE = 0, 1, 2  #: ValveCmd_Mode: no control / policy / safe mode
 MAX_COUNTER_STEP = 3  #: a rolling counter may skip up to 2 lost frames; a repeat or a larger jump is a fault
 
 

@@ -27,7 +27,7 @@ from pipeline.canbus.build import decode_context
 from pipeline.contract import DT_CONTROL, N_VALVE_CODES, OBS_CHANNELS, WHEELS, Valve
 from pipeline.deploy.anchor import UntracedError, allow, trace
 from pipeline.deploy.bundle import load_bundle
-from pipeline.deploy.frames import MODE_ACTIVE, MODE_FALLBACK, CommandEncoder, LiveDecoder
+from pipeline.deploy.frames import MODE_ACTIVE, MODE_SAFE, CommandEncoder, LiveDecoder
 from pipeline.deploy.watchdog import ACTIVE, Watchdog
 from pipeline.fileio import temp_path, write_json
 from pipeline.policy.act import HeadingIntegrator
@@ -60,6 +60,7 @@ class OnboardController:
         self.heading = HeadingIntegrator(hp.get("steering_ratio", 15.5), hp.get("wheelbase_m", 2.68))
         self.psi: np.ndarray | None = None
         self.n = 0
+        self.received = 0  #: frames taken off the bus (any identifier)
         self.overrun = False
         self.latency: list[float] = []
         self.modes: list[str] = []
@@ -95,6 +96,7 @@ class OnboardController:
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             self.decoder.feed(msg)
             self._log(msg)
+            self.received += 1
         faults = self._faults(now)
         obs = self.decoder.values.astype(np.float32)
         if self.window is None and np.all(np.isfinite(obs)):
@@ -116,7 +118,7 @@ class OnboardController:
         mode = self.watchdog.step(self.n, now, faults)
         if mode != ACTIVE:
             codes = SAFE_CODES
-        frame = self.encoder.frame(codes, MODE_ACTIVE if mode == ACTIVE else MODE_FALLBACK, now)
+        frame = self.encoder.frame(codes, MODE_ACTIVE if mode == ACTIVE else MODE_SAFE, now)
         self.bus.send(frame)
         self._log(frame)
         took = time.perf_counter() - t0
@@ -139,10 +141,10 @@ class OnboardController:
 
     def close(self) -> dict:
         """Finish the logs (atomically) and return a summary: the bundle's registered version (or why it is
-        unverified), cycles, modes, transitions, latency p50/p99."""
+        unverified), frames received, cycles, cycles per mode, transitions, latency p50/p99 (ms)."""
         summary = {"bundle": {"registered": self.traced, "unverified": self.unverified},
-                   "cycles": self.n, "active_cycles": self.modes.count(ACTIVE),
-                   "fallback_cycles": self.n - self.modes.count(ACTIVE), "events": self.watchdog.events,
+                   "frames_received": self.received, "cycles": self.n, "active_cycles": self.modes.count(ACTIVE),
+                   "safe_mode_cycles": self.n - self.modes.count(ACTIVE), "events": self.watchdog.events,
                    "latency_p50_ms": float(np.percentile(self.latency, 50) * 1e3) if self.latency else None,
                    "latency_p99_ms": float(np.percentile(self.latency, 99) * 1e3) if self.latency else None}
         if self._writer:

@@ -1,7 +1,8 @@
 """``reinvbc pull``: a registered policy version (by alias or number) from the MLflow registry to a verified
-deployment bundle, with the states it is verified on taken from recorded data (the decoded dataset). The
-downloaded weights must match the hashes recorded at registration (``deploy/anchor.py``) before they are loaded;
-the bundle carries them and names the version they were registered as.
+deployment bundle, with the states it is verified on taken from recorded data (the decoded dataset). Only a
+version that passed promotion is pulled unless forced (``deploy/registry.py``). The downloaded weights must match
+the hashes recorded at registration (``deploy/anchor.py``) before they are loaded; the bundle carries them and
+names the version they were registered as.
 """
 
 from __future__ import annotations
@@ -17,23 +18,11 @@ from pipeline.canbus.signalmap import load_signal_map
 from pipeline.deploy.anchor import UntracedError, allow, bundle_tag, check_registered
 from pipeline.deploy.bundle import Registered, write_bundle
 from pipeline.deploy.manifest import MANIFEST
+from pipeline.deploy.registry import REASON_TAG, check_promoted, resolve
 from pipeline.policy import checkpoint
 from pipeline.stages.train_policy import REGISTERED_MODEL
 
 VERIFY_STATES = 4096  #: recorded states the exports are checked on
-
-
-def resolve(alias: str | None = None, version: int | None = None, name: str = REGISTERED_MODEL):
-    """The registry entry of ``name`` at ``alias`` or ``version`` (clear errors when there is none)."""
-    client = mlflow.MlflowClient()
-    if (alias is None) == (version is None):
-        raise ValueError("give exactly one of --alias and --version")
-    try:
-        return client.get_model_version_by_alias(name, alias) if alias else client.get_model_version(name,
-                                                                                                      str(version))
-    except mlflow.exceptions.MlflowException as exc:
-        what = f"alias {alias!r}" if alias else f"version {version}"
-        raise ValueError(f"the registry has no {name} {what} ({str(exc).splitlines()[0]})") from None
 
 
 def recorded_states(decoded: str | Path, h: int, n: int = VERIFY_STATES, seed: int = 0) -> np.ndarray:
@@ -53,11 +42,17 @@ def recorded_states(decoded: str | Path, h: int, n: int = VERIFY_STATES, seed: i
 
 def pull(out: str | Path, alias: str | None = "champion", version: int | None = None,
          decoded: str | Path = "data/decoded", signals: str | Path = "data/dbc/signals.yaml",
-         n_states: int = VERIFY_STATES, unverified: bool = False) -> dict:
-    """Fetch the registered policy, check its weights against the registry's hashes (``unverified``: warn
-    instead of refusing), export and verify it, write the bundle to ``out``; returns the manifest."""
+         n_states: int = VERIFY_STATES, unverified: bool = False, force: bool = False) -> dict:
+    """Fetch the registered policy (one that did not pass promotion only with ``force``, then with a warning),
+    check its weights against the registry's hashes (``unverified``: warn instead of refusing), export and verify
+    it, write the bundle to ``out``; returns the manifest."""
+    db = tracking.project_root() / "mlflow.db"
+    if not db.is_file():
+        raise FileNotFoundError(f"no registry at {db}: run in the project's folder (where `dvc repro` ran), or set "
+                                "REINVBC_HOME to it")
     tracking.configure()
-    mv = resolve(alias, version)
+    mv = resolve(REGISTERED_MODEL, alias, version)
+    unpromoted = check_promoted(mv, force)
     client = mlflow.MlflowClient()
     run = client.get_run(mv.run_id) if mv.run_id else None
     smap = load_signal_map(signals)
@@ -85,7 +80,8 @@ def pull(out: str | Path, alias: str | None = "champion", version: int | None = 
             "model_run_id": mv.run_id, "train_policy_run_id": mv.tags.get("train_policy_run_id", mv.run_id),
             "dynamics_run_id": mv.tags.get("dynamics_run_id", config.get("dynamics_run_id", "")),
             "dataset_digest": mv.tags.get("dataset_digest", config.get("dataset_digest", "")),
-            "promotion": mv.tags.get("promotion", ""),
+            "promotion": mv.tags.get("promotion", ""), "promotion_reason": mv.tags.get(REASON_TAG, ""),
+            **({"pulled_unpromoted": unpromoted} if unpromoted else {}),  # pulled with --force
             "git_commit": run.data.tags.get("git_commit", "unknown") if run else "unknown",
             "pulled_by_commit": tracking.git_commit(),
             **({"pulled_unverified": unchecked} if unchecked else {}),  # why the weights were not checked

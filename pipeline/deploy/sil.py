@@ -7,7 +7,8 @@ that passes its checksum and rolling counter; with ``ValveCmd_Mode = 2`` (the co
 command for ``HCU_TIMEOUT_CYCLES``, it brakes with its built-in ABS (the ``abs`` baseline on its hard-wired
 sensors — the simulator's own measured observation); a command missing for fewer cycles keeps the last one.
 
-Stepped (default): one controller cycle per 20 ms simulation step, in order, deterministic. Real time
+Stepped (default): one controller cycle per 20 ms simulation step, in order, deterministic (no wall-clock cycle
+budget: the ``overrun`` fault injects one). Real time
 (``realtime=True``): the controller runs in its own thread on the wall clock, the rig paces the simulation to it.
 Faults (:class:`Fault`) are injected into what the controller receives.
 """
@@ -27,7 +28,7 @@ import numpy as np
 from pipeline.canbus.build import decode_context
 from pipeline.canbus.encode import SAMPLE_PERIOD, message_plans
 from pipeline.contract import ACTION_CHANNELS, DT_CONTROL, OBS_CHANNELS, Valve
-from pipeline.deploy.frames import COMMAND_MESSAGE, MODE_FALLBACK, MODE_SIGNAL, LiveDecoder
+from pipeline.deploy.frames import COMMAND_MESSAGE, MODE_SAFE, MODE_SIGNAL, LiveDecoder
 from pipeline.deploy.onboard import OnboardController
 from pipeline.sim.controllers import make_controller
 from pipeline.sim.controllers.base import Controller
@@ -101,7 +102,7 @@ class SilRig(Controller):
         self.k, self.last_ok, self.mode = 0, -1, None
         self.u = np.full(4, int(Valve.NO_CONTROL), dtype=np.int64)
         self.sent = {p.name: 0 for p in self.plans}
-        self.hcu_fallback = np.zeros(0, dtype=bool)
+        self.hcu_safe_mode = np.zeros(0, dtype=bool)
         self.applied: list[np.ndarray] = []
         self.t0 = time.time()
 
@@ -146,18 +147,19 @@ class SilRig(Controller):
                 codes = self.hcu.values.astype(np.int64)
         self.hcu.take_faults()
         # the HCU stays on its ABS from a safe-mode frame until a valid frame asks otherwise, or on a timeout
-        fallback = self.mode == MODE_FALLBACK or self.k - self.last_ok > HCU_TIMEOUT_CYCLES
-        if fallback:
+        safe = self.mode == MODE_SAFE or self.k - self.last_ok > HCU_TIMEOUT_CYCLES
+        if safe:
             self.u = u_abs
         elif fresh:
             self.u = codes
-        self.hcu_fallback = np.append(self.hcu_fallback, fallback)
+        self.hcu_safe_mode = np.append(self.hcu_safe_mode, safe)
         self.k += 1
         return self.u[None].copy()
 
 
-def _first_fallback_after_start(fb: np.ndarray) -> float | None:
-    """Time (s) of the HCU's first fallback cycle after the controller first had control (start-up excluded)."""
+def _first_safe_mode_after_start(fb: np.ndarray) -> float | None:
+    """Time (s) of the HCU's first safe-mode cycle (braking with its ABS) after the controller first had control
+    (start-up excluded)."""
     ok = np.flatnonzero(~fb)
     later = np.flatnonzero(fb[ok[0]:]) + ok[0] if len(ok) else np.array([], dtype=np.int64)
     return float(later[0] * DT_CONTROL) if len(later) else None
@@ -167,8 +169,9 @@ def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (
             log: str | Path | None = None, realtime: bool = False, config: SimConfig | None = None,
             keep_latency: bool = False, unverified: bool = False) -> dict:
     """One braking run of ``spec`` with the bundle's controller on a virtual bus; metrics, controller summary,
-    the HCU's fallback time and per-cycle flags (and every cycle's latency, s, with ``keep_latency``). The bundle
-    must trace to its registered version unless ``unverified`` (``OnboardController``)."""
+    the HCU's time in the safe mode (braking with its own ABS) and per-cycle flags (and every cycle's latency, s,
+    with ``keep_latency``). The bundle must trace to its registered version unless ``unverified``
+    (``OnboardController``)."""
     if realtime and any(f.kind in ("controller_dead", "overrun") for f in faults):
         raise ValueError("controller_dead and overrun faults need the stepped rig (not --realtime)")
     channel = f"sil-{uuid.uuid4().hex[:8]}"
@@ -179,7 +182,9 @@ def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (
         ctl = OnboardController(bundle, ctl_bus, runtime=runtime, log=log, unverified=unverified)
 
         def cycle(t: float) -> None:
-            ctl.budget_s = 0.0 if any(f.kind == "overrun" and f.active(t) for f in faults) else DT_CONTROL
+            # stepped, the rig waits for each cycle: no wall-clock budget (a loaded machine would overrun it and
+            # change the run), except where an overrun fault asks for one that every cycle exceeds
+            ctl.budget_s = 0.0 if any(f.kind == "overrun" and f.active(t) for f in faults) else math.inf
             ctl.cycle(t)
 
         db, smap, _, _ = decode_context(str(Path(bundle) / ctl.manifest["dbc"]),
@@ -201,9 +206,9 @@ def run_sil(bundle: str | Path, spec: EpisodeSpec, faults: tuple[Fault, ...] = (
         summary = ctl.close() if ctl else None  # the log is complete up to where the run stopped
         car_bus.shutdown()
         ctl_bus.shutdown()
-    fb = rig.hcu_fallback
+    fb = rig.hcu_safe_mode
     return {"metrics": trace.metrics(0).as_dict(), "controller": summary,
-            "hcu_fallback_s": float(fb.sum() * DT_CONTROL),
-            "hcu_fallback_from_s": _first_fallback_after_start(fb),
-            "ends_in_fallback": bool(fb[-1]) if len(fb) else False, "hcu_fallback_cycles": fb, "trace": trace,
+            "hcu_safe_mode_s": float(fb.sum() * DT_CONTROL),
+            "hcu_safe_mode_from_s": _first_safe_mode_after_start(fb),
+            "ends_in_safe_mode": bool(fb[-1]) if len(fb) else False, "hcu_safe_mode_cycles": fb, "trace": trace,
             **({"latency": list(ctl.latency)} if keep_latency else {})}

@@ -9,7 +9,7 @@ Safe mode (documented choice): the controller sends code 3 (no pressure control)
 ``ValveCmd_Mode = 2``, which tells the HCU to brake with its built-in production-style ABS (the ``abs`` baseline
 on the HCU's own, hard-wired wheel-speed sensors). Code 3 alone would be the car's base brakes, which lock the
 wheels in an emergency stop (``no_control`` locks in every scenario of the evaluation); an ``abs`` inside this
-controller would read the same stale or corrupt inputs that caused the fault. The HCU also falls back by itself
+controller would read the same stale or corrupt inputs that caused the fault. The HCU also brakes with its ABS by itself
 when no valid command frame arrives for 2 cycles, so the car keeps ABS braking even if this computer dies.
 """
 
@@ -17,13 +17,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-ACTIVE, FALLBACK = "active", "fallback"
+ACTIVE, SAFE_MODE = "active", "safe_mode"  #: the policy commands / the safe mode (the HCU's ABS) brakes
 
 
 @dataclass
 class Watchdog:
     recover_cycles: int = 20  #: consecutive good cycles before the policy commands again (the controller: h)
-    mode: str = FALLBACK
+    mode: str = SAFE_MODE
     good: int = 0
     events: list[dict] = field(default_factory=list)  #: transitions: cycle, time, mode, reasons
 
@@ -36,12 +36,12 @@ class Watchdog:
         """The mode of this cycle given its faults."""
         if faults:
             self.good = 0
-            if self.mode != FALLBACK:
-                self.events.append({"cycle": cycle, "t": t, "mode": FALLBACK, "reasons": sorted(set(faults))})
-            self.mode = FALLBACK
+            if self.mode != SAFE_MODE:
+                self.events.append({"cycle": cycle, "t": t, "mode": SAFE_MODE, "reasons": sorted(set(faults))})
+            self.mode = SAFE_MODE
             return self.mode
         self.good += 1
-        if self.mode == FALLBACK and self.good >= self.recover_cycles:
+        if self.mode == SAFE_MODE and self.good >= self.recover_cycles:
             self.mode = ACTIVE
             self.events.append({"cycle": cycle, "t": t, "mode": ACTIVE,
                                 "reasons": [f"{self.recover_cycles} good cycles"]})

@@ -12,6 +12,7 @@ import torch
 from pipeline import tracking
 from pipeline.contract import OBS_CHANNELS, WHEELS
 from pipeline.deploy.pull import pull, recorded_states
+from pipeline.deploy.registry import NotPromotedWarning
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy
 from pipeline.policy.features import PER_STEP, state_dim
@@ -111,7 +112,8 @@ def registry(tmp_path_factory, policy, dataset, states) -> Path:
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("REINVBC_HOME", str(root))
         version = register(root, policy)
-        pull(root / "bundle", None, version, dataset, SIGNALS, len(states))
+        with pytest.warns(NotPromotedWarning, match="promotion: never evaluated"):  # no evaluate ran here
+            pull(root / "bundle", None, version, dataset, SIGNALS, len(states), force=True)
     return root
 
 

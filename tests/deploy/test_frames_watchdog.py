@@ -11,8 +11,8 @@ from pipeline.canbus.e2e import Integrity, Protection
 from pipeline.canbus.encode import MessagePlan
 from pipeline.canbus.signalmap import ChannelSource, SignalMap
 from pipeline.contract import ACTION_CHANNELS, OBS_CHANNELS
-from pipeline.deploy.frames import MODE_FALLBACK, MODE_SIGNAL, CommandEncoder, LiveDecoder
-from pipeline.deploy.watchdog import ACTIVE, FALLBACK, Watchdog
+from pipeline.deploy.frames import MODE_SAFE, MODE_SIGNAL, CommandEncoder, LiveDecoder
+from pipeline.deploy.watchdog import ACTIVE, SAFE_MODE, Watchdog
 from tests.conftest import DBC
 
 
@@ -72,10 +72,10 @@ def test_command_frame_round_trips_through_the_hcu_decoder(testcar):
     db, smap = testcar
     enc, hcu = CommandEncoder(db, smap), LiveDecoder(db, smap, ACTION_CHANNELS, extra=(MODE_SIGNAL,))
     for n, codes in enumerate(([0, 1, 2, 3], [3, 3, 3, 3], [2, 2, 0, 1])):
-        f = enc.frame(np.array(codes), MODE_FALLBACK if n == 1 else 1, 0.02 * n)
+        f = enc.frame(np.array(codes), MODE_SAFE if n == 1 else 1, 0.02 * n)
         assert f.arbitration_id == db.get_message_by_name("HCU_VALVE_CMD").frame_id
         assert hcu.feed(f) and hcu.values.tolist() == codes
-        assert hcu.extra[MODE_SIGNAL] == (MODE_FALLBACK if n == 1 else 1)
+        assert hcu.extra[MODE_SIGNAL] == (MODE_SAFE if n == 1 else 1)
     assert hcu.take_faults() == []
 
 
@@ -160,12 +160,12 @@ def test_a_combined_signed_inverted_channel_is_converted_as_the_signal_map_says(
 
 def test_watchdog_starts_safe_falls_back_at_once_and_recovers_after_n_good_cycles():
     w = Watchdog(recover_cycles=3)
-    assert [w.step(k, k * 0.02, []) for k in range(4)] == [FALLBACK, FALLBACK, ACTIVE, ACTIVE]
-    assert w.step(4, 0.08, ["stale: v"]) == FALLBACK  # the same cycle
-    assert [w.step(k, 0.0, []) for k in range(5, 8)] == [FALLBACK, FALLBACK, ACTIVE]
-    assert w.step(8, 0.16, ["x"]) == FALLBACK and w.step(9, 0.18, []) == FALLBACK
-    assert w.step(10, 0.2, ["y"]) == FALLBACK  # a fault restarts the count
-    assert [e["mode"] for e in w.events] == [FALLBACK, ACTIVE, FALLBACK, ACTIVE, FALLBACK]
-    assert w.events[2] == {"cycle": 4, "t": 0.08, "mode": FALLBACK, "reasons": ["stale: v"]}
+    assert [w.step(k, k * 0.02, []) for k in range(4)] == [SAFE_MODE, SAFE_MODE, ACTIVE, ACTIVE]
+    assert w.step(4, 0.08, ["stale: v"]) == SAFE_MODE  # the same cycle
+    assert [w.step(k, 0.0, []) for k in range(5, 8)] == [SAFE_MODE, SAFE_MODE, ACTIVE]
+    assert w.step(8, 0.16, ["x"]) == SAFE_MODE and w.step(9, 0.18, []) == SAFE_MODE
+    assert w.step(10, 0.2, ["y"]) == SAFE_MODE  # a fault restarts the count
+    assert [e["mode"] for e in w.events] == [SAFE_MODE, ACTIVE, SAFE_MODE, ACTIVE, SAFE_MODE]
+    assert w.events[2] == {"cycle": 4, "t": 0.08, "mode": SAFE_MODE, "reasons": ["stale: v"]}
     with pytest.raises(ValueError):
         Watchdog(recover_cycles=0)

@@ -40,8 +40,8 @@ def test_sil_run_equals_the_in_process_evaluation(bundle, policy, scenario):
     c = res["controller"]
     # start-up: the first frames reach cycle 1, then h = 20 good cycles fill the window with fresh samples
     assert c["events"][1]["mode"] == "active" and c["events"][1]["t"] == pytest.approx(0.4)
-    assert c["fallback_cycles"] == 20 and res["hcu_fallback_s"] == pytest.approx(0.4)
-    assert res["hcu_fallback_from_s"] is None  # no fallback after start-up
+    assert c["safe_mode_cycles"] == 20 and res["hcu_safe_mode_s"] == pytest.approx(0.4)
+    assert res["hcu_safe_mode_from_s"] is None  # no safe mode after start-up
 
 
 def _replay(log, bundle) -> list[tuple[np.ndarray, np.ndarray, int]]:
@@ -107,15 +107,15 @@ FAULTS = [
 def test_each_fault_ends_in_the_safe_mode_and_the_car_stops_without_lockup(bundle, fault, reason, scenario):
     res = run_sil(bundle, make_episode(scenario, 40.0, seed=3), (fault,))
     m, events = res["metrics"], res["controller"]["events"]
-    assert res["ends_in_fallback"] and not m["lockup"] and m["deviation_deg"] < 1.5
+    assert res["ends_in_safe_mode"] and not m["lockup"] and m["deviation_deg"] < 1.5
     assert m["stop_time_s"] < 4.0  # it stopped: ABS braking, not a released brake
     if reason:  # the controller saw it within one cycle of the fault being visible, and stayed safe
         last = events[-1]
-        assert last["mode"] == "fallback" and any(r.startswith(reason) for r in last["reasons"])
+        assert last["mode"] == "safe_mode" and any(r.startswith(reason) for r in last["reasons"])
         assert 0.5 <= last["t"] <= 0.5 + 0.045 + 0.02
-        assert res["hcu_fallback_from_s"] == pytest.approx(last["t"], abs=0.021)  # the HCU's ABS took over
+        assert res["hcu_safe_mode_from_s"] == pytest.approx(last["t"], abs=0.021)  # the HCU's ABS took over
     else:  # the controller is gone: the HCU's own command timeout took over
-        assert events[-1]["mode"] == "active" and res["hcu_fallback_s"] > 1.0
+        assert events[-1]["mode"] == "active" and res["hcu_safe_mode_s"] > 1.0
 
 
 def test_the_controller_logs_what_it_received_and_sent(bundle, tmp_path):
@@ -126,7 +126,7 @@ def test_the_controller_logs_what_it_received_and_sent(bundle, tmp_path):
     assert len(sent) == res["controller"]["cycles"] and len(frames) > 10 * len(sent)
     events = json.loads(log.with_name("ctl.blf.events.json").read_text())
     modes = [e["mode"] for e in events["events"]]
-    assert modes == ["fallback", "active", "fallback", "active"]  # start-up, recovered, dropped, recovered
+    assert modes == ["safe_mode", "active", "safe_mode", "active"]  # start-up, recovered, dropped, recovered
     assert events["events"][3]["t"] == pytest.approx(events["events"][2]["t"] + 0.1 + 0.02 * 20, abs=0.07)
     assert not list(tmp_path.glob(".partial*"))
 
@@ -164,7 +164,7 @@ def test_an_invalid_policy_output_is_never_sent(bundle):
     finally:
         sil.OnboardController = real
     c = res["controller"]
-    assert c["active_cycles"] == 0 and res["ends_in_fallback"] and not res["metrics"]["lockup"]
+    assert c["active_cycles"] == 0 and res["ends_in_safe_mode"] and not res["metrics"]["lockup"]
 
 
 def test_frames_from_a_bus_named_with_digits_are_logged(bundle, tmp_path):
@@ -185,9 +185,9 @@ def test_the_hcu_stays_on_its_abs_from_a_safe_mode_frame_when_the_controller_the
     # the controller sees the implausible speed and sends Mode 2, then dies before its 2-cycle command timeout
     res = run_sil(bundle, make_episode("high_adhesion_straight", 40.0, seed=5),
                   (Fault("nan", 0.5), Fault("controller_dead", 0.56)))
-    fb = res["hcu_fallback_cycles"]
-    start = int(round(res["hcu_fallback_from_s"] / 0.02))
-    assert 0.5 <= res["hcu_fallback_from_s"] <= 0.56
+    fb = res["hcu_safe_mode_cycles"]
+    start = int(round(res["hcu_safe_mode_from_s"] / 0.02))
+    assert 0.5 <= res["hcu_safe_mode_from_s"] <= 0.56
     assert fb[start:].all()  # no cycle between the safe-mode frame and the timeout back on the stale codes
     assert not res["metrics"]["lockup"]
 

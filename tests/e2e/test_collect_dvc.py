@@ -3,7 +3,6 @@
 import hashlib
 import json
 import os
-import shutil
 import signal
 import sqlite3
 import subprocess
@@ -13,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.conftest import copy_project
 
 pytestmark = pytest.mark.slow
 
@@ -22,6 +21,13 @@ def _sh(cmd, cwd, env):
     res = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, f"{cmd} failed:\n{res.stdout}\n{res.stderr}"
     return res.stdout + res.stderr
+
+
+def yaml_params(dst: Path) -> dict:
+    """The copy's ``params.yaml``."""
+    import yaml
+
+    return yaml.safe_load((dst / "params.yaml").read_text())
 
 
 def _tree(root: Path) -> dict[str, bytes | None]:
@@ -33,12 +39,7 @@ def _tree(root: Path) -> dict[str, bytes | None]:
 def project(tmp_path_factory):
     """A git repository holding a copy of this project's files, on the tiny profile."""
     dst = tmp_path_factory.mktemp("e2e") / "proj"
-    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                           capture_output=True, text=True, check=True).stdout.split()
-    for f in files:
-        if (ROOT / f).is_file():
-            (dst / f).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / f, dst / f)
+    copy_project(dst)
     bindir = str(Path(sys.executable).parent)
     env = {**os.environ, "PATH": bindir + os.pathsep + os.environ["PATH"], "PYTHONPATH": str(dst),
            "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
@@ -66,11 +67,14 @@ def test_dvc_repro_collect_writes_logs_metrics_and_an_mlflow_run(project):
     assert not list(camp.glob(".partial*"))
 
     con = sqlite3.connect(dst / "mlflow.db")
-    (run_id, status), = con.execute("select run_uuid, status from runs").fetchall()
-    assert status == "FINISHED"
+    (run_id, status, name), = con.execute("select run_uuid, status, name from runs").fetchall()
+    assert status == "FINISHED" and name.startswith("collect tiny [tiny ")  # campaign, profile, params digest
     tags = dict(con.execute("select key, value from tags where run_uuid = ?", (run_id,)).fetchall())
     params = dict(con.execute("select key, value from params where run_uuid = ?", (run_id,)).fetchall())
     assert tags["stage"] == "collect" and len(tags["git_commit"]) >= 40
+    assert "8 runs" in tags["mlflow.note.content"] and "data/raw/tiny" in tags["mlflow.note.content"]
+    metrics = dict(con.execute("select key, value from metrics where run_uuid = ?", (run_id,)).fetchall())
+    assert metrics["campaign/n_runs"] == 8 and "rule/high/distance_m" in metrics
     assert params["collect.campaign"] == "tiny" and params["collect.runs_per_cell"] == "2"
     assert list((dst / "mlruns").rglob("run_sheets/*.json"))
 
@@ -111,13 +115,15 @@ def test_dvc_repro_decode_builds_the_dataset_and_tracks_it(project):
     assert "8 logs: 8 accepted" in (out / "quality.md").read_text()
 
     con = sqlite3.connect(dst / "mlflow.db")
-    runs = dict(con.execute("select name, run_uuid from runs").fetchall())
+    runs = dict(con.execute("select t.value, r.run_uuid from runs r join tags t on t.run_uuid = r.run_uuid "
+                            "where t.key = 'stage'").fetchall())
     assert set(runs) == {"collect", "decode"}
     (name, digest), = con.execute("select name, digest from datasets").fetchall()
     tags = dict(con.execute("select key, value from tags where run_uuid = ?", (runs["decode"],)).fetchall())
     assert name == "reinvbc-decoded" and tags["dataset_digest"].startswith(digest)
     metrics = dict(con.execute("select key, value from metrics where run_uuid = ?", (runs["decode"],)).fetchall())
-    assert metrics["quality.episodes"] == 8
+    assert metrics == {"quality/logs": 8, "quality/accepted": 8, "quality/warnings": 0, "quality/quarantined": 0,
+                       "quality/episodes": 8, "quality/frames": metrics["quality/frames"]}  # per log: the artefact
     assert "up to date" in _sh(["dvc", "status", "decode"], dst, env).lower()
 
 
@@ -146,7 +152,11 @@ def test_dvc_repro_train_dynamics_tiny_logs_a_loadable_model(project):
     mlflow.set_tracking_uri(f"sqlite:///{dst / 'mlflow.db'}")
     run = mlflow.search_runs(experiment_names=["reinvbc"], filter_string="tags.stage = 'train_dynamics'",
                              output_format="list")[0]
-    assert run.data.tags["dataset_digest"] and run.data.metrics["causal_gru.normalised_rmse_at_full"] > 0
+    assert run.data.tags["dataset_digest"] and run.data.metrics["causal_gru/normalised_rmse_at_full"] > 0
+    seed = yaml_params(dst)["dynamics"]["seed"]
+    assert run.info.run_name.startswith(f"train_dynamics gru seed {seed} [tiny ")
+    assert [d.dataset.name for d in mlflow.MlflowClient().get_run(run.info.run_id).inputs.dataset_inputs] == [
+        "reinvbc-decoded"]
     pyfunc = mlflow.pyfunc.load_model(f"runs:/{run.info.run_id}/dynamics_model")
     window = np.zeros((2, 20, 18), np.float32)
     window[..., 0] = 40.0
@@ -244,10 +254,13 @@ def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
     assert version.tags["dataset_digest"] == dyn.data.tags["dataset_digest"]
     run = client.get_run(version.run_id)
     assert run.data.tags["stage"] == "train_policy"
-    history = client.get_metric_history(version.run_id, "policy.sim.score")
-    assert len(history) == 1
+    history = client.get_metric_history(version.run_id, "policy/car/score")
+    assert len(history) == 1 and run.info.run_name.startswith("train_policy seeds 3 → v1 [tiny ")
     nested = mlflow.search_runs(experiment_names=["reinvbc"], filter_string="tags.seed = '3'", output_format="list")
-    assert [len(client.get_metric_history(nested[0].info.run_id, k)) for k in ("critic_loss", "sim.score")] == [2, 2]
+    assert nested[0].info.run_name.startswith("train_policy seed 3 [tiny ")
+    # the training curves every few updates (tiny: every 6 iterations), the checks every window (2 of them)
+    assert len(client.get_metric_history(nested[0].info.run_id, "sac/critic_loss")) == 9
+    assert len(client.get_metric_history(nested[0].info.run_id, "car/score")) == 2
     window = np.zeros((3, 20, 18), np.float32)
     window[..., 0] = 40.0
     codes = mlflow.pyfunc.load_model("models:/reinvbc-policy/1").predict({"window": window})
@@ -287,8 +300,9 @@ def test_dvc_repro_train_policy_tiny_registers_a_policy_version(project):
         assert run.info.status == "FAILED" and "ended without closing the run (killed or crashed)" in \
             run.data.tags["reinvbc.failed_reason"]
     assert len(client.search_model_versions("name='reinvbc-policy'")) == 1
-    newest = mlflow.search_runs(experiment_names=["reinvbc"], output_format="list", max_results=1, filter_string=(
-        "attributes.run_name = 'train_policy' and attributes.status = 'FINISHED'"))[0]
+    newest = mlflow.search_runs(experiment_names=["reinvbc"], output_format="list", filter_string=(
+        "tags.stage = 'train_policy' and attributes.status = 'FINISHED'"))
+    newest = [r for r in newest if "seed" not in r.data.tags][0]  # the parent run (its seeds' runs: tag seed)
     assert newest.data.tags["registered_version"] == "1" and newest.data.tags["registered_by_run"] == version.run_id
 
 
@@ -302,9 +316,11 @@ def test_dvc_repro_evaluate_tiny_writes_tables_and_gates_the_policy(project):
     results = json.loads((out / "results.json").read_text())
     assert set(results["out_of_distribution"]["high_adhesion_straight"]) == {"policy", "abs", "rule", "no_control"}
     assert results["out_of_distribution"]["high_adhesion_straight"]["abs"][0]["v0_kmh"] == pytest.approx(100, abs=1)
+    assert not any(r["lockup"] for r in results["in_distribution"]["low_adhesion_straight"]["abs"])
+    assert all(r["lockup"] for r in results["in_distribution"]["high_adhesion_straight"]["no_control"])
     metrics = json.loads((dst / "metrics" / "evaluate.json").read_text())
-    assert metrics["in_distribution.low_adhesion_straight.abs.lockup"] == 0.0
-    assert metrics["in_distribution.high_adhesion_straight.no_control.lockup"] == 1.0
+    assert metrics["in_distribution.policy.lockup_runs"] == sum(
+        r["lockup"] for row in results["in_distribution"].values() for r in row["policy"])
     decision = json.loads((out / "promotion.json").read_text())
 
     import mlflow
@@ -319,15 +335,28 @@ def test_dvc_repro_evaluate_tiny_writes_tables_and_gates_the_policy(project):
     run = mlflow.search_runs(experiment_names=["reinvbc"], filter_string="tags.stage = 'evaluate'",
                              output_format="list")[0]
     assert run.data.tags["policy_version"] == str(newest) and run.data.tags["dataset_digest"]
-    assert run.data.metrics["promotion.promoted"] == 0.0
+    assert run.data.metrics["promotion/promoted"] == 0.0 and run.info.run_name.startswith(f"evaluate policy v{newest} ")
+    assert run.data.tags["promotion"] == decision["promotion"] == "challenger"
+    assert client.get_model_version("reinvbc-policy", str(newest)).tags["promotion"] == "challenger"
+    assert len(run.data.metrics) <= 25  # the headline figures; the tables are artefacts
+    assert {"results.json", "in_distribution.csv", "model_gap.csv"} <= {
+        f.path for f in client.list_artifacts(run.info.run_id)}
     # the studies: reality gap (7 OOD scenarios), model-vs-car gap (10 scenarios x 2 starts for the policy, abs and
     # rule in distribution from the onset), robustness sweep
     assert len((out / "reality_gap.md").read_text().split("\n\n")[0].splitlines()) == 2 + 7
     assert len((out / "model_gap.csv").read_text().splitlines()) == 1 + 2 * 10 + 2 * 3
-    assert 0.0 <= metrics["model_gap.in_distribution/high_adhesion_straight/rule/onset_0ms.lock_model"] <= 1.0
+    import csv
+
+    gaps = {r["scenario"]: r for r in csv.DictReader((out / "model_gap.csv").open())}
+    assert 0.0 <= float(gaps["in_distribution/high_adhesion_straight/rule/onset_0ms"]["lock_model"]) <= 1.0
     assert len((out / "robustness.csv").read_text().splitlines()) == 1 + 7 * 3
-    assert metrics["robustness.delay_40ms/split_friction_straight.distance_ratio"] > 0
-    assert "reality_gap.high_adhesion_straight.distance_gap_m" in metrics
+    robust = {r["case"]: r for r in csv.DictReader((out / "robustness.csv").open())}
+    assert float(robust["delay_40ms/split_friction_straight"]["distance_ratio"]) > 0
+    assert metrics["robustness.distance_ratio_worst"] == pytest.approx(max(
+        float(r["distance_ratio"]) for r in robust.values()), abs=1e-3)
+    assert metrics["reality_gap.distance_gap_m_mean_abs"] >= 0 and "model_gap.policy_distance_gap_m_mean_abs" in metrics
+    # every metrics file holds headline figures only: `dvc metrics show` stays readable
+    assert all(len(json.loads(f.read_text())) <= 25 for f in (dst / "metrics").glob("*.json"))
     import pandas as pd
 
     eps = pd.read_parquet(out / "episodes" / "out_of_distribution.parquet")
@@ -380,7 +409,12 @@ def test_pull_the_pipelines_policy_and_brake_with_it_over_the_bus(project):
     """Deployment from the pipeline's own registry: pull the newest version (the challenger), bundle, SIL run with
     a fault; the bundle's provenance names the training runs."""
     dst, env = project
-    out = _sh(["reinvbc", "pull", "--alias", "challenger", "--out", "deploy/challenger", "--states", "500"], dst, env)
+    pull = ["reinvbc", "pull", "--alias", "challenger", "--out", "deploy/challenger", "--states", "500"]
+    refused = subprocess.run(pull, cwd=dst, env=env, capture_output=True, text=True, timeout=600)
+    # a 60-iteration policy is a challenger (evaluate's tag and reason on the version): pulled only when forced
+    assert refused.returncode != 0 and "is not promoted (promotion: challenger: " in refused.stderr
+    out = _sh([*pull, "--force"], dst, env)
+    assert "is not promoted (promotion: challenger" in out and "pulled anyway (--force)" in out
     assert "onnx equals torch on 500 recorded states" in out
     manifest = json.loads((dst / "deploy" / "challenger" / "bundle.json").read_text())
     assert manifest["provenance"]["version"] == json.loads((dst / "metrics" / "policy.json").read_text())[
@@ -388,4 +422,4 @@ def test_pull_the_pipelines_policy_and_brake_with_it_over_the_bus(project):
     assert manifest["provenance"]["dataset_digest"] == json.loads((dst / "data" / "policy" / "config.json")
                                                                   .read_text())["dataset_digest"]
     out = _sh(["reinvbc", "sil", "--bundle", "deploy/challenger", "--fault", "silence:0.5"], dst, env)
-    assert "over the bus" in out and "-> fallback: stale" in out
+    assert "over the bus" in out and "-> safe mode: stale" in out  # the SIL wording of pipeline/deploy (H3)

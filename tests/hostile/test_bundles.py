@@ -40,7 +40,7 @@ def registry(tmp_path_factory, policy, dataset) -> Path:
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("REINVBC_HOME", str(root))
         version = register(root, policy)
-        pull(root / "bundle", None, version, dataset, SIGNALS, 200)
+        pull(root / "bundle", None, version, dataset, SIGNALS, 200, force=True)
     return root
 
 
@@ -101,7 +101,7 @@ def refused(capsys, argv: list[str], *fragments: str) -> str:
 
 def control(bundle: Path, *extra: str) -> list[str]:
     return ["control", "--bundle", str(bundle), "--interface", "virtual", "--channel", "hostile-bundles",
-            "--duration", "0.04", *extra]
+            "--duration", "0.04", "--json", *extra]
 
 
 def test_the_pulled_bundle_is_traced_and_runs(home, capsys):
@@ -269,7 +269,7 @@ def test_bit_flipped_weights_in_the_registry_are_refused_by_pull(home, dataset, 
         out = Path(shutil.copytree(home / "bundle", tmp_path / "out"))  # the bundle pulled before the damage
         before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
         argv = ["pull", "--version", "1", "--out", str(out), "--decoded", str(dataset), "--signals", str(SIGNALS),
-                "--states", "100"]
+                "--states", "100", "--force"]
         refused(capsys, argv, f"models:/{REGISTERED_MODEL}/1/", "/policy.pt: SHA-256",
                 f"differs from the weights_sha256 ({tag[:12]}...) recorded when {REGISTERED_MODEL} version 1 was "
                 "registered: the registry's copy is corrupt or was modified", "refused: pass --unverified")
@@ -292,7 +292,7 @@ def test_a_version_registered_without_hashes_is_refused_by_pull_unless_unverifie
     old = mlflow.register_model(client.get_model_version(REGISTERED_MODEL, "1").source, REGISTERED_MODEL)
     assert "weights_sha256" not in old.tags  # as versions registered before the hashes were
     argv = ["pull", "--version", str(old.version), "--out", str(tmp_path / "out"), "--decoded", str(dataset),
-            "--signals", str(SIGNALS), "--states", "100"]
+            "--signals", str(SIGNALS), "--states", "100", "--force"]
     refused(capsys, argv, f"{REGISTERED_MODEL} version {old.version} records no weights_sha256 (registered before "
             "the hashes were recorded)")
     assert not (tmp_path / "out").exists()

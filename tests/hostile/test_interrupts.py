@@ -226,9 +226,9 @@ def test_the_same_params_give_the_same_dynamics_files(dataset, episodes, mlflow_
     assert a == b and len(a) >= 8
     assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
     assert "mlflow_run_id" not in json.loads(a["config.json"])
-    runs = _runs(mlflow_home)
     weights = file_sha256(tmp_path / "a" / "model.pt")
-    assert runs["train_dynamics"][1][tracking.WEIGHTS_TAG] == weights
+    (name, (_, tags)), = _runs(mlflow_home).items()  # the same stage and params: one name for both runs
+    assert name.startswith("train_dynamics gru seed 0 [default ") and tags[tracking.WEIGHTS_TAG] == weights
     import mlflow
 
     both = mlflow.search_runs(experiment_names=["reinvbc"], output_format="list")
