@@ -3,11 +3,12 @@ VENV    ?= .venv
 PYTHON  ?= python3
 BIN     := $(CURDIR)/$(VENV)/bin
 PROFILE ?= default
+PORT    ?= 5000
 export PATH := $(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 export DO_NOT_TRACK := 1
 
-.PHONY: install repro test test-fast lint bench docs ui clean
+.PHONY: install repro test test-fast lint bench docs ui browser screenshots clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,11 +17,16 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
-repro: install  ## run the whole pipeline (dvc repro) on PROFILE (default | tiny | paper)
-	@if [ "$(PROFILE)" != "default" ]; then $(BIN)/reinvbc params --profile $(PROFILE) --write params.yaml; fi
-	$(BIN)/dvc repro
+# A profile holds for this one run: `reinvbc params --use` rewrites params.yaml and keeps yours byte for byte in
+# .reinvbc/, and the trap puts it back however the run ends; a plain `make repro` takes back a profile a killed run
+# left. REPRO_ARGS: extra `dvc repro` options (REPRO_ARGS=--dry prints what would run).
+repro: install  ## run the whole pipeline (dvc repro) on PROFILE (default | tiny | paper), for this run only
+	@if [ "$(PROFILE)" = "default" ]; then \
+	  $(BIN)/reinvbc params --use default && $(BIN)/dvc repro $(REPRO_ARGS); else \
+	  trap '$(BIN)/reinvbc params --use default || exit 2' EXIT; trap 'exit 130' INT TERM; \
+	  $(BIN)/reinvbc params --use $(PROFILE) && $(BIN)/dvc repro $(REPRO_ARGS); fi
 
-test: install  ## every test, the slow end-to-end ones included
+test: install browser  ## every test, the slow end-to-end ones included (the browser test needs chromium)
 	$(BIN)/pytest -q
 
 test-fast: install  ## skip the tests marked slow
@@ -34,12 +40,22 @@ bench: install  ## benchmarks; figures go to bench/RESULTS.md by hand, with mach
 	$(BIN)/python bench/decode_throughput.py
 	$(BIN)/python bench/model_rollout.py
 
-docs: install  ## regenerate the README's figures and generated tables (after dvc repro)
+docs: install  ## refresh the generated tables of README.md and docs/*.md, and the causal graph (after dvc repro)
 	$(BIN)/reinvbc graph --out docs/causal_graph.png
 	$(BIN)/reinvbc readme
 
-ui: install  ## MLflow UI on http://127.0.0.1:5000
-	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db --host 127.0.0.1 --port 5000
+ui: install  ## MLflow UI over this project's store on 127.0.0.1:5000 (PORT=...); prints the pages' addresses
+	$(BIN)/reinvbc ui --root $(CURDIR) --port $(PORT)
+
+# Debian's chromium for the browser test (tests/ui) and `make screenshots`; Playwright drives it, its own
+# browser downloads are never used.
+browser:  ## install chromium (apt, as root) when it is missing
+	@[ -x /usr/bin/chromium ] || \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -q && apt-get install -y -q chromium; else \
+	  echo "make browser: chromium is missing; as root: apt-get install chromium (tests/ui is skipped without it)"; fi
+
+screenshots: install browser  ## docs/ui_*.png from this project's store (after dvc repro)
+	$(BIN)/python -m pipeline.screenshots --root $(CURDIR) --out docs
 
 clean:
 	rm -rf data/raw data/decoded data/dynamics data/policy data/eval metrics plots mlruns mlflow.db dvc.lock
