@@ -33,7 +33,7 @@ COMMANDS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
     )),
     ("Project", (
         ("iterate", "add the evaluation's campaign to the next dataset (the iteration loop)"),
-        ("readme", "refresh the README's generated tables from the stage outputs"),
+        ("readme", "refresh the generated tables of README.md and docs/*.md from the stage outputs"),
         ("params", "profiles (default, tiny, paper): print one, put one in force for a run, take it back"),
         ("graph", "draw the dynamics model's causal graph (PNG)"),
         ("ui", "the MLflow UI over the project's store, opened on the runs; prints the pages' addresses"),

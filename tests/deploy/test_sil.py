@@ -133,9 +133,22 @@ def test_the_controller_logs_what_it_received_and_sent(bundle, tmp_path):
 
 @pytest.mark.slow
 def test_real_time_sil_controller_in_its_own_thread(bundle):
+    """On the wall clock the controller runs a cycle every 20 ms for the whole stop and takes control after
+    start-up. A cycle the machine cannot finish in time (a loaded 2-core box: p99 8-14 ms here, with spikes) sends
+    it to the safe mode until 20 good cycles: then the reasons must be timing ones, and the HCU's ABS stops the car
+    anyway; without such an event the policy keeps control to the end."""
     res = run_sil(bundle, make_episode("high_adhesion_straight", 40.0, seed=1), realtime=True)
     c = res["controller"]
-    assert c["cycles"] > 100 and c["active_cycles"] > 50 and res["metrics"]["stop_time_s"] < 4.0
+    assert c["cycles"] > 100 and res["metrics"]["stop_time_s"] < 4.0
+    start, *later = c["events"]
+    assert start["reasons"] == ["start-up"] and later and later[0]["mode"] == "active"
+    timing = [e for e in later if e["mode"] == "safe_mode"]
+    for e in timing:
+        assert all(r == "previous cycle overran its budget" or r.startswith("stale: ") for r in e["reasons"]), e
+    if timing:
+        assert c["active_cycles"] >= 20
+    else:  # active from the cycle it took control to the last
+        assert c["active_cycles"] == c["cycles"] - later[0]["cycle"] > 50
 
 
 class NanRuntime:
