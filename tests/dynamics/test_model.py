@@ -97,7 +97,7 @@ def test_model_overfits_a_tiny_dataset(episodes, norm, seeded):
         loss.backward()
         opt.step()
     # NLL is unbounded below; from ~+1 per variable it must fall by at least 3 nats
-    assert float(loss) < first - 3.0
+    assert float(loss.detach()) < first - 3.0
 
 
 def test_training_keeps_the_best_validated_model_and_improves_rollouts(episodes, norm, seeded):

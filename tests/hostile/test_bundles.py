@@ -19,6 +19,7 @@ from pipeline.cli import main
 from pipeline.deploy.bundle import MANIFEST, WEIGHTS_DIR, load_bundle, write_bundle
 from pipeline.deploy.export import export_onnx, export_torchscript
 from pipeline.deploy.pull import pull
+from pipeline.deploy.registry import NotPromotedWarning
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy
 from pipeline.stages.train_policy import REGISTERED_MODEL
@@ -40,7 +41,8 @@ def registry(tmp_path_factory, policy, dataset) -> Path:
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("REINVBC_HOME", str(root))
         version = register(root, policy)
-        pull(root / "bundle", None, version, dataset, SIGNALS, 200, force=True)
+        with pytest.warns(NotPromotedWarning, match="never evaluated"):  # a registered, never evaluated version
+            pull(root / "bundle", None, version, dataset, SIGNALS, 200, force=True)
     return root
 
 
