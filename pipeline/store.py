@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
-EXPERIMENT = "reinvbc"  #: the project's experiment (the same name as pipeline.tracking.EXPERIMENT)
+EXPERIMENT = "reinvbc"  #: the project's one MLflow experiment (``pipeline.tracking.EXPERIMENT`` is this)
 
 
 class StoreMovedError(ValueError):

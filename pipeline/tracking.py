@@ -32,7 +32,8 @@ for _k, _v in OFFLINE_ENV.items():
 
 import mlflow  # noqa: E402  (telemetry must be off before import)
 
-EXPERIMENT = "reinvbc"
+from pipeline.store import EXPERIMENT, relocate  # noqa: E402  (stdlib only; EXPERIMENT: the one experiment)
+
 WEIGHTS_TAG = "weights_sha256"  #: a run's (or a model version's) weights file, by content
 FAILED_TAG = "reinvbc.failed_reason"  #: why :func:`fail_orphans` marked a run FAILED
 NOTE_TAG = "mlflow.note.content"  #: a run's description in the MLflow UI
@@ -50,8 +51,6 @@ def configure(root: str | Path | None = None) -> str:
     A store moved or copied here from another folder is first made to refer to ``<root>/mlruns``
     (:func:`pipeline.store.relocate`, one line on stderr when it rewrites anything).
     """
-    from pipeline.store import relocate
-
     root = Path(root).resolve() if root else project_root()
     relocate(root)
     (root / "mlruns").mkdir(parents=True, exist_ok=True)

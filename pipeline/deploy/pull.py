@@ -18,9 +18,9 @@ from pipeline.canbus.signalmap import load_signal_map
 from pipeline.deploy.anchor import UntracedError, allow, bundle_tag, check_registered
 from pipeline.deploy.bundle import Registered, write_bundle
 from pipeline.deploy.manifest import MANIFEST
-from pipeline.deploy.registry import REASON_TAG, check_promoted, resolve
+from pipeline.deploy.registry import check_promoted, resolve
 from pipeline.policy import checkpoint
-from pipeline.stages.train_policy import REGISTERED_MODEL
+from pipeline.stages.registry import PROMOTION_TAG, REASON_TAG, REGISTERED_MODEL
 
 VERIFY_STATES = 4096  #: recorded states the exports are checked on
 
@@ -80,7 +80,7 @@ def pull(out: str | Path, alias: str | None = "champion", version: int | None = 
             "model_run_id": mv.run_id, "train_policy_run_id": mv.tags.get("train_policy_run_id", mv.run_id),
             "dynamics_run_id": mv.tags.get("dynamics_run_id", config.get("dynamics_run_id", "")),
             "dataset_digest": mv.tags.get("dataset_digest", config.get("dataset_digest", "")),
-            "promotion": mv.tags.get("promotion", ""), "promotion_reason": mv.tags.get(REASON_TAG, ""),
+            "promotion": mv.tags.get(PROMOTION_TAG, ""), "promotion_reason": mv.tags.get(REASON_TAG, ""),
             **({"pulled_unpromoted": unpromoted} if unpromoted else {}),  # pulled with --force
             "git_commit": run.data.tags.get("git_commit", "unknown") if run else "unknown",
             "pulled_by_commit": tracking.git_commit(),

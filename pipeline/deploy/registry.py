@@ -15,9 +15,9 @@ import warnings
 import mlflow
 
 from pipeline.deploy.anchor import LoudWarning
+from pipeline.stages.registry import CHAMPION as PROMOTED  # the tag of a version that passed promotion
+from pipeline.stages.registry import PROMOTION_TAG, REASON_TAG
 
-PROMOTED = "champion"  #: the ``promotion`` tag of a version that passed the evaluation's promotion
-PROMOTION_TAG, REASON_TAG = "promotion", "promotion_reason"
 LISTED = 12  #: newest versions named in an error (older ones counted)
 
 

@@ -15,10 +15,10 @@ import mlflow
 from pipeline import tracking
 from pipeline.evaluate.promote import Gates, decide
 from pipeline.evaluate.suites import OUT_OF_DIST, SuiteRun
-from pipeline.stages.registry import REGISTERED_MODEL
+from pipeline.stages.registry import CHALLENGER, CHAMPION, PROMOTION_TAG, REASON_TAG, REGISTERED_MODEL
 
-PROMOTION_TAG, REASON_TAG = "promotion", "promotion_reason"
-CHAMPION, CHALLENGER = "champion", "challenger"
+__all__ = ["CHALLENGER", "CHAMPION", "PROMOTION_TAG", "REASON_TAG", "apply_promotion", "decide_promotion",
+           "promotion", "promotion_reason", "set_promotion"]
 SCORE_TAG = "ood_mean_efficiency"
 REASONS_SHOWN = 3  #: reasons written into ``promotion_reason`` (all of them: ``promotion.md``)
 

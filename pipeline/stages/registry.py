@@ -18,6 +18,10 @@ from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy
 
 REGISTERED_MODEL = "reinvbc-policy"
+#: the promotion state ``evaluate`` writes on a version (and on its run): tag ``promotion`` = ``champion`` or
+#: ``challenger``, with ``promotion_reason`` (:mod:`pipeline.stages.promotion`; ``reinvbc pull`` reads them)
+PROMOTION_TAG, REASON_TAG = "promotion", "promotion_reason"
+CHAMPION, CHALLENGER = "champion", "challenger"
 
 
 def registered(policy_dir: str | Path) -> dict | None:
