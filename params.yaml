@@ -48,6 +48,8 @@ dynamics:
   graph: gru                   # gru = the paper's four GRU modules; physics = hydraulics, wheels, speed, yaw as equations (bench/RESULTS.md)
   substeps: 5                  # physics graph only: sub-steps of its equations per 20 ms step
   sensor_lag: false            # physics graph only: speed sensors read late, the roll-out carries the car's speeds (bench/RESULTS.md)
+  worlds: run                  # physics graph only: run = a free friction level per run; surface = one world and tyre shape per recorded surface
+  world_spread: 0.1            # surface worlds only: a run's friction level within exp(+-0.1) of its surface's
   kl_weight: 30.0              # latent only: weight of its KL term (1 = the ELBO)
   epochs: 30                   # paper profile: 1000
   batch: 128

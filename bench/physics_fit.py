@@ -3,7 +3,7 @@ right in closed loop from the brake onset"): the fitted gains, tyre shape, senso
 world. The recipe is the default profile's (``m = 64``, 30 epochs, seed 11); the best epoch is kept by the
 open-loop error on the validation runs in the worlds' mean (the stage's ``train_dynamics`` fits a world to each
 validation run first). Then ``bench/model_closed_loop.py OUT`` and ``bench/tyre_identification.py OUT``.
-Usage: ``python bench/physics_fit.py OUT [--epochs 30] [--seed 11] [--sensor-lag]``.
+Usage: ``python bench/physics_fit.py OUT [--epochs 30] [--seed 11] [--sensor-lag] [--worlds surface] [--decoded DIR]``.
 """
 
 from __future__ import annotations
@@ -28,14 +28,18 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--sensor-lag", action="store_true", help="the speed sensors read late (dynamics.sensor_lag)")
+    ap.add_argument("--worlds", choices=("run", "surface"), default="run",
+                    help="one free world per run, or one world and tyre shape per surface (dynamics.worlds)")
     ap.add_argument("--decoded", default="data/decoded")
+    ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args()
-    torch.set_num_threads(2)
+    torch.set_num_threads(a.threads)
     tr, va = load_split(a.decoded, "train"), load_split(a.decoded, "val")
     norm = Normaliser.fit(tr)
     man = read_manifest(a.decoded).set_index("episode_id")
     cfg = ModelConfig(20, 128, (128, 128), 0.1, PHYSICS_GRAPH, worlds=tuple(tr.ids),
-                      surfaces=tuple(man.loc[e, "surface"] for e in tr.ids), sensor_lag=a.sensor_lag)
+                      surfaces=tuple(man.loc[e, "surface"] for e in tr.ids), sensor_lag=a.sensor_lag,
+                      world_mode=a.worlds)
     p = TrainParams(epochs=a.epochs, batch=128, lr=1e-3, m=64, curriculum=0.4, grad_clip=1.0, eval_every=3,
                     patience=4, seed=a.seed)
     torch.manual_seed(a.seed)
@@ -47,12 +51,12 @@ def main() -> None:
     checkpoint.save(model, a.out)
     ph = model.physics
     with torch.no_grad():
-        a_, b_ = (ph.shape0 * ph.shape.clamp(-4, 4).exp()).tolist()
         lag_v, lag_w = (20.0 * ph.lags()).tolist()
-        print(f"tyre shape a {a_:.2f} b {b_:.3f}; sensor lag: ground speed {lag_v:.1f} ms, wheels {lag_w:.1f} ms")
+        print(f"sensor lag: ground speed {lag_v:.1f} ms, wheels {lag_w:.1f} ms")
+        print("run surface controller mu_left mu_right a_left a_right b_left b_right")
         for i, e in enumerate(tr.ids):
-            mu_l, mu_r = ph.worlds()[i].tolist()
-            print(f"{e} {man.loc[e, 'surface']} {man.loc[e, 'controller']} {mu_l:.3f} {mu_r:.3f}")
+            row = " ".join(f"{x:.3f}" for x in ph.worlds()[i].tolist())
+            print(f"{e} {man.loc[e, 'surface']} {man.loc[e, 'controller']} {row}")
 
 
 if __name__ == "__main__":

@@ -70,6 +70,35 @@ def main() -> None:
                     mean = worlds[rows].mean(0, keepdim=True).repeat(len(centres), 1)
                     curve = model.physics.tyre(centres, mean)[0][:, 0]
                     print(f"| {tag} | " + " | ".join(f"{x:.2f}" for x in curve.tolist()) + " |")
+            if model.physics.mode == "surface":
+                print(_roads(model))
+
+
+def _roads(model) -> str:
+    """Markdown: each recorded surface's fitted curve per side (level, a, b, and mu(1) / peak) beside the
+    simulator's road under it (Burckhardt c1, c2, c3 / c1; its split road has high friction on the left)."""
+    from pipeline.sim.tyre import surface
+
+    truth = {"high": ("dry_asphalt", "dry_asphalt"), "low": ("wet_basalt", "wet_basalt"),
+             "split": ("dry_asphalt", "wet_basalt")}
+    out = ["\n| surface | side | fitted mu | a | b | locked / peak | car's road | c1 | c2 | c3/c1 | locked / peak |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    ph = model.physics
+    for label in sorted(set(model.cfg.surfaces) - {""}):
+        row = ph.start_for([label])[0]  # the road's own world, no run's deviation
+        for side, name in enumerate(("left", "right")):
+            mu, a, b = (float(row[2 * k + side]) for k in range(3))
+            s_peak = min(1.0, max(0.0, float(np.log(a / b) / a))) if b > 0 else 1.0
+            peak = 1 - np.exp(-a * s_peak) - b * s_peak
+            locked = 1 - np.exp(-a) - b
+            road = truth.get(label, ("?", "?"))[side]
+            ref = f"| {road} | – | – | – | – |"
+            if road != "?":
+                r = surface(road)
+                ref = (f"| {road} | {r.c1:.2f} | {r.c2:.1f} | {r.c3 / r.c1:.3f} | "
+                       f"{r.mu_locked / r.mu_peak:.2f} |")
+            out.append(f"| {label} | {name} | {mu:.3f} | {a:.1f} | {b:.3f} | {locked / peak:.2f} " + ref)
+    return "\n".join(out)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 from pipeline.canbus.decode import DecodeParams
 from pipeline.canbus.logs import WRITE_FORMATS
 from pipeline.canbus.quality import QualityLimits
-from pipeline.dynamics.graph import GRAPHS
+from pipeline.dynamics.graph import GRAPHS, WORLD_MODES
 from pipeline.names import TRACK_NAMES
 from pipeline.schema import DEVICE, FOLDER_NAME, ConfigError, param, show, split, unknown_keys, values_of
 from pipeline.yamlfile import read_yaml
@@ -147,6 +147,10 @@ class DynamicsConfig:
     graph: str = param("gru", choices=tuple(GRAPHS))
     substeps: int = param(5, ge=1)  #: ``physics`` only: sub-steps of the braking equations per 20 ms step
     sensor_lag: bool = False  #: ``physics`` only: the speed sensors read late; the roll-out carries the car's speeds
+    #: ``physics`` only: ``run`` (a free friction level per recorded run, one tyre shape) or ``surface`` (one world
+    #: and tyre shape per recorded surface, each run within ``world_spread`` of it; ``pipeline/dynamics/worlds.py``)
+    worlds: str = param("run", choices=WORLD_MODES)
+    world_spread: float = param(0.1, gt=0.0, le=1.0)  #: ``surface`` worlds: a run within this share of its road
     train: Any = None  # TrainParams
     baselines: bool = True
     ensemble_members: int = param(7, ge=1)

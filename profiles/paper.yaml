@@ -2,6 +2,7 @@
 collect:
   campaign: paper36
 dynamics:
+  graph: gru            # the paper's four GRU modules (pinned: the default may move to the physics graph)
   epochs: 1000
   lr: 0.0001
   m: 500

@@ -48,6 +48,7 @@ PHYSICS_GRAPH: tuple[Node, ...] = (
          (*WHEEL_SPEED_CHANNELS, "v", "ax", "yaw_rate", *PRESSURE_CHANNELS, "steer")),
 )
 GRAPHS = {"gru": GRAPH, "physics": PHYSICS_GRAPH}
+WORLD_MODES = ("run", "surface")  #: how a physics graph fits its worlds (``worlds.py``)
 
 
 def topological_order(graph: tuple[Node, ...] = GRAPH) -> list[Node]:

@@ -48,6 +48,8 @@ class ModelConfig:
     substeps: int = 5  #: a physics graph's sub-steps per 20 ms control step
     surfaces: tuple[str, ...] = ()  #: a physics graph's recorded surface label per world (the manifest's ``surface``)
     sensor_lag: bool = False  #: a physics graph's speed sensors read late; it carries the car's own speeds
+    world_mode: str = "run"  #: a physics graph's worlds: ``run`` (free per run) or ``surface`` (``worlds.py``)
+    world_spread: float = 0.1  #: ``surface`` worlds: a run's level within this share of its surface's
 
     @property
     def physics(self) -> bool:
@@ -65,7 +67,7 @@ class ModelConfig:
                            n["action"], _equations(n)) for n in d["graph"])
         return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0),
                    tuple(d.get("worlds", ())), d.get("substeps", 5), tuple(d.get("surfaces", ())),
-                   d.get("sensor_lag", False))
+                   d.get("sensor_lag", False), d.get("world_mode", "run"), d.get("world_spread", 0.1))
 
 
 def _equations(node: dict) -> str:
@@ -124,7 +126,8 @@ class DynamicsModel(nn.Module):
         self.order = topological_order(cfg.graph)
         self.nets = nn.ModuleDict({n.name: ModuleNet(n, cfg) for n in self.order if not n.physics})
         if cfg.physics:
-            self.physics = BrakingPhysics(len(cfg.worlds), cfg.substeps, cfg.sensor_lag)
+            self.physics = BrakingPhysics(len(cfg.worlds), cfg.substeps, cfg.sensor_lag, cfg.world_mode,
+                                          cfg.surfaces, cfg.world_spread)
         if cfg.latent:
             self.prior = SequenceGaussian(len(OBS_CHANNELS), cfg)
             self.posterior = SequenceGaussian(len(OBS_CHANNELS) + N_VALVE_CODES * len(WHEELS) + 1, cfg)

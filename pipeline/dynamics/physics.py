@@ -6,7 +6,8 @@ Per wheel ``i`` (speeds in m/s inside, contract units outside), with slip ``s_i 
 the normalised tyre force ``f_i = psi_i mu_i(s_i)`` (``psi_i`` the wheel's share of the car's weight):
 
 - tyre: ``mu_i(s) = mu_side sign(s) [1 - exp(-a |s|) - b |s|]`` (Burckhardt's curve, ``|s| <= 1``), its peak
-  ``mu_side`` per side of the car (left, right: split friction) per *world*, its shape ``a, b`` one for all;
+  ``mu_side`` and its shape ``a, b`` per side of the car (left, right: split friction) per *world*
+  (``worlds.py``: one shape for all worlds, or one per recorded surface);
 - body: ``dv/dt = -g sum_i f_i - c_0 - c_2 v^2`` (rolling resistance and drag: released brakes cannot
   decelerate the car any further);
 - wheel: ``dw_i/dt = K_axle f_i - B_axle p_i + D_axle f_acc``, integrated semi-implicitly in the tyre's slip
@@ -29,10 +30,9 @@ fitted lag ``l`` of up to one 20 ms step for the ground speed and one for the wh
 then the car's, not the readings' (under 10 m/s² a 10 ms difference in lag biases the read slip by 0.006 at
 40 km/h and 0.05 at 5 km/h; ``bench/RESULTS.md``, "What the tyre fit gets wrong").
 
-A *world* is the friction seen in one recorded run: ``(mu_left, mu_right)``, one row per training episode,
-fitted with everything else by the model's roll-out likelihood. A model episode draws one recorded world and
-keeps it to its end (``draw``), so from the brake onset the model is one of the surfaces the car has shown, not a
-blend of them; the policy does not see it.
+A *world* is the friction seen in one recorded run (``worlds.py``), fitted with everything else by the model's
+roll-out likelihood. A model episode draws one recorded world and keeps it to its end, so from the brake onset
+the model is one of the surfaces the car has shown, not a blend of them; the policy does not see it.
 """
 
 from __future__ import annotations
@@ -52,6 +52,8 @@ from pipeline.contract import (
     Valve,
 )
 from pipeline.dynamics.graph import PHYSICS_PREDICTS as PREDICTS
+from pipeline.dynamics.worlds import LOG_RANGE, WorldTable
+from pipeline.dynamics.worlds import gain as _gain
 
 EQUATIONS = ("hydraulics", "chassis")  #: the graph nodes these equations can compute (``graph.Node.physics``)
 V_MIN = 1.0  #: m/s: below this the slip is taken relative to 1 m/s (the slip of a standing car is undefined)
@@ -65,9 +67,6 @@ SIDE = torch.tensor([0, 1, 0, 1])  #: fl, fr, rl, rr -> left, right
 #: (m/s² per unit of normalised force), brake gain r k / J (m/s² per MPa), drive gain (m/s² per N of pedal force)
 INIT = {"k": (1000.0, 1000.0), "b": (50.0, 50.0), "d": (1.0, 0.1), "psi_f0": 0.55, "transfer": 0.1, "c0": 0.1,
         "c2": 4e-4, "yaw": (2.0, 20.0, 1 / (15.5 * 2.68))}  # yaw: k_y (rad/s² per g), k_d (m/s²), k_s (1/m)
-WORLD_INIT = (0.8, 0.8)  #: mu_left, mu_right before fitting
-SHAPE_INIT = (25.0, 0.4)  #: the tyre curve's a, b before fitting (one shape for every world: a run that locks its
-#: wheels shows only mu(1), and a shape of its own would trade its peak against its fall-off)
 #: starting values of the hydraulics (every one fitted): master gain (MPa/N), pedal preload (N), booster limit (MPa),
 #: orifice gains (MPa/s per sqrt(MPa)) of no control, increase and decrease
 HYD_INIT = {"gain": 0.03, "preload": 10.0, "p_max": 20.0, "k": (40.0, 5.0, 20.0)}
@@ -75,20 +74,16 @@ PSI_LOGIT0 = math.log(INIT["psi_f0"] / (1.0 - INIT["psi_f0"]))  #: the front sha
 FRONT_SHARE = (0.2, 0.8)  #: bounds of the front axle's share of the weight
 P_REG = 0.05  #: orifice regularisation (MPa): the flow law is smooth at zero pressure difference
 LAG_CHANNELS = [0, 1, 1, 1, 1]  #: the truth state's columns (v, w_fl..w_rr) -> their lag (ground speed, wheels)
-LOG_RANGE = 4.0  #: every fitted gain stays within a factor exp(4) ~ 55 of its starting value
+__all__ = ["LOG_RANGE", "BrakingPhysics"]
 
 
-def _gain(log_multiple: torch.Tensor) -> torch.Tensor:
-    """A fitted positive multiple of a starting value, within ``exp(+-LOG_RANGE)`` of it (a diverging fit cannot
-    overflow the equations)."""
-    return log_multiple.clamp(-LOG_RANGE, LOG_RANGE).exp()
+class BrakingPhysics(WorldTable):
+    """The physics node: ``worlds`` fitted worlds (one per training episode; ``mode``, ``surfaces`` and ``spread``
+    as in ``worlds.py``), ``substeps`` per control step."""
 
-
-class BrakingPhysics(nn.Module):
-    """The physics node: ``worlds`` fitted worlds (one per training episode), ``substeps`` per control step."""
-
-    def __init__(self, worlds: int, substeps: int = 5, sensor_lag: bool = False) -> None:
-        super().__init__()
+    def __init__(self, worlds: int, substeps: int = 5, sensor_lag: bool = False, mode: str = "run",
+                 surfaces: tuple[str, ...] = (), spread: float = 0.1) -> None:
+        super().__init__(worlds, mode, surfaces, spread)
         self.substeps = substeps
         self.sensor_lag = sensor_lag
         if sensor_lag:  # ground speed, wheel speeds: the logit of the lag's share of a step (0.5 before fitting)
@@ -106,35 +101,11 @@ class BrakingPhysics(nn.Module):
         self.register_buffer("mc0", torch.tensor((HYD_INIT["gain"], HYD_INIT["preload"], HYD_INIT["p_max"])),
                              persistent=False)
         self.register_buffer("orifice0", torch.tensor(HYD_INIT["k"]), persistent=False)
-        self.world = nn.Parameter(torch.zeros(max(worlds, 1), len(WORLD_INIT)))  # log of WORLD_INIT multiples
-        self.shape = nn.Parameter(torch.zeros(2))  # log of SHAPE_INIT multiples
         self.register_buffer("k0", torch.tensor(INIT["k"]), persistent=False)
         self.register_buffer("b0", torch.tensor(INIT["b"]), persistent=False)
         self.register_buffer("d0", torch.tensor(INIT["d"]), persistent=False)
         self.register_buffer("c00", torch.tensor((INIT["c0"], INIT["c2"])), persistent=False)
         self.register_buffer("yaw0", torch.tensor(INIT["yaw"]), persistent=False)
-        self.register_buffer("w0", torch.tensor(WORLD_INIT), persistent=False)
-        self.register_buffer("shape0", torch.tensor(SHAPE_INIT), persistent=False)
-        self.pool: torch.Tensor | None = None  #: worlds a draw may pick (None: all); see ``use_worlds``
-
-    # --- worlds -------------------------------------------------------------------------------------------
-    def worlds(self, rows: torch.Tensor | None = None) -> torch.Tensor:
-        """World parameters ``(n, 2)`` (mu_left, mu_right) of ``rows`` (all when None)."""
-        w = self.world if rows is None else self.world[rows]
-        return self.w0 * _gain(w)
-
-    def use_worlds(self, rows: torch.Tensor | None) -> None:
-        """Restrict the draws to the worlds ``rows`` (e.g. one surface's recorded runs); None: every world."""
-        self.pool = None if rows is None else torch.as_tensor(rows, dtype=torch.long)
-
-    def draw(self, n: int, generator: torch.Generator | None, device: torch.device) -> torch.Tensor:
-        """Worlds for ``n`` new model episodes ``(n, 2)``: each one recorded world drawn uniformly from the pool
-        with ``generator``; without one the pool's mean world (the validation's open-loop replay)."""
-        pool = torch.arange(len(self.world), device=device) if self.pool is None else self.pool.to(device)
-        if generator is None:
-            return self.worlds(pool).mean(0, keepdim=True).repeat(n, 1)
-        pick = torch.randint(len(pool), (n,), generator=generator, device=generator.device).to(device)
-        return self.worlds(pool[pick])
 
     # --- the sensors ---------------------------------------------------------------------------------------
     def lags(self) -> torch.Tensor:
@@ -150,9 +121,10 @@ class BrakingPhysics(nn.Module):
 
     # --- the equations ------------------------------------------------------------------------------------
     def tyre(self, s: torch.Tensor, world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``mu(s)`` and ``dmu/ds`` (>= 0 part) per wheel for slips ``s (B, 4)`` and worlds ``(B, 2)``."""
-        mu_side = world[:, SIDE.to(s.device)]
-        a, b = self.shape0 * _gain(self.shape)
+        """``mu(s)`` and ``dmu/ds`` (>= 0 part) per wheel for slips ``s (B, 4)`` and world rows ``(B, 6)``
+        (``worlds.py``: level, then shape ``a``, ``b``, per side)."""
+        side = SIDE.to(s.device)
+        mu_side, a, b = world[:, side], world[:, 2 + side], world[:, 4 + side]
         m = s.abs().clamp(max=1.0)
         e = torch.exp(-a * m)
         mu = mu_side * torch.sign(s) * (1.0 - e - b * m)
@@ -161,7 +133,7 @@ class BrakingPhysics(nn.Module):
     def forward(self, obs: torch.Tensor, nxt: torch.Tensor, world: torch.Tensor, truth: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         """``PREDICTS`` at t+1 ``(B, 7)`` (contract units) from the observation at t ``obs (B, 18)``, the
-        pressures and driver inputs already known at t+1 in ``nxt (B, 18)`` and the episodes' worlds ``(B, 2)``;
+        pressures and driver inputs already known at t+1 in ``nxt (B, 18)`` and the episodes' world rows ``(B, 6)``;
         and the car's own speeds at t+1 ``(B, 5)`` (m/s). ``truth (B, 5)`` gives them at t (``sensor_lag``);
         None: the readings at t are taken as the car's."""
         axle = AXLE.to(obs.device)

@@ -22,7 +22,6 @@ import torch
 from pipeline.contract import DYNAMIC_CHANNELS
 from pipeline.dynamics.data import EpisodeSet, sample_windows
 from pipeline.dynamics.model import DynamicsModel, gaussian_nll, kl_normal
-from pipeline.dynamics.physics import LOG_RANGE
 from pipeline.schema import param
 
 
@@ -52,7 +51,7 @@ def horizon(epoch: int, p: TrainParams) -> int:
 def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid: torch.Tensor,
                  kl_weight: float = 1.0, world: torch.Tensor | None = None) -> torch.Tensor:
     """Mean NLL over the ``m`` roll-out steps of windows from :func:`sample_windows` (plus the latent's KL); a
-    physics graph rolls each window out in its own episode's world (``world (B, 2)``, ``BrakingPhysics.worlds``)."""
+    physics graph rolls each window out in its own episode's world (``world (B, 6)``, ``worlds.py``)."""
     h = model.cfg.h
     m = valid.shape[1]
     state = model.warm_up(obs[:, :h])
@@ -135,12 +134,18 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
 
 
 def fit_worlds(model: DynamicsModel, eps: EpisodeSet, steps: int = 60, m: int = 4, batch: int = 64,
-               lr: float = 0.1, seed: int = 0) -> torch.Tensor:
-    """Worlds ``(E, 2)`` (``BrakingPhysics.worlds`` units) for episodes the physics graph was not trained on, fitted
+               lr: float = 0.1, seed: int = 0, surfaces: list[str] | None = None) -> torch.Tensor:
+    """World rows ``(E, 6)`` (``worlds.py``) for episodes the physics graph was not trained on, their levels fitted
     by its roll-out likelihood over each episode's own windows with everything else frozen: the friction a new
-    recording shows (the open-loop validation replays each validation run in its own world)."""
+    recording shows (the open-loop validation replays each validation run in its own world). With ``surface``
+    worlds a run of a recorded surface (``surfaces``, one label per episode) starts from that surface's world and
+    keeps its shape, its level within the spread; any other run starts from the mean world."""
     ph = model.physics
-    raw = ph.world.detach().mean(0).repeat(len(eps), 1).requires_grad_(True)
+    labels = list(surfaces) if surfaces is not None else [""] * len(eps)
+    if len(labels) != len(eps):
+        raise ValueError(f"fit_worlds: {len(labels)} surface labels for {len(eps)} episodes")
+    start, known = ph.start_for(labels), ph.known(labels)
+    raw = start.new_zeros(len(eps), 2).requires_grad_(True)
     opt = torch.optim.Adam([raw], lr=lr)
     gen = torch.Generator().manual_seed(seed)
     was, flags = model.training, [q.requires_grad for q in model.parameters()]
@@ -151,7 +156,7 @@ def fit_worlds(model: DynamicsModel, eps: EpisodeSet, steps: int = 60, m: int = 
         with torch.enable_grad():  # also inside a validation under no_grad
             for _ in range(steps):
                 obs, u, valid, e = (t.to(raw.device) for t in sample_windows(eps, batch, model.cfg.h, m, gen, True))
-                loss = rollout_loss(model, obs, u, valid, world=ph.w0 * raw[e].clamp(-LOG_RANGE, LOG_RANGE).exp())
+                loss = rollout_loss(model, obs, u, valid, world=ph.relevel(start[e], raw[e], known[e]))
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -159,4 +164,4 @@ def fit_worlds(model: DynamicsModel, eps: EpisodeSet, steps: int = 60, m: int = 
         for q, flag in zip(model.parameters(), flags, strict=True):
             q.requires_grad_(flag)
         model.train(was)
-    return ph.w0 * raw.detach().clamp(-LOG_RANGE, LOG_RANGE).exp()
+    return ph.relevel(start, raw.detach(), known)

@@ -36,7 +36,7 @@ class Rollable(Protocol):
 def rollout(model: Rollable, eps: EpisodeSet, h: int, device: str = "cpu", worlds: torch.Tensor | None = None
             ) -> torch.Tensor:
     """Predicted observations ``(E, T, 18)``: the first ``h`` are the real ones, the rest the model's; a physics
-    graph replays each episode in ``worlds (E, 2)`` (``train.fit_worlds``), else in its worlds' mean."""
+    graph replays each episode in ``worlds (E, 6)`` (``train.fit_worlds``), else in its worlds' mean."""
     obs, u = eps.obs.to(device), eps.u.to(device)
     pred = obs.clone()
     state = model.warm_up(obs[:, :h])

@@ -37,7 +37,12 @@ from pipeline.dynamics.validate import GROUPS, HORIZONS, error_curve, metrics, p
 from pipeline.fileio import atomic_dir, check_apart, write_json, write_text
 from pipeline.stages import headlines
 
-MODELS = ("causal_gru", "gru_one_step", "mlp_ensemble")
+MODELS = ("causal_gru", "paper_gru", "gru_one_step", "mlp_ensemble")
+#: how the tables name the models: ``causal_gru`` is the model this stage keeps, whichever graph it has;
+#: ``paper_gru`` the paper's four GRU modules trained with the same recipe, beside a physics graph
+LABELS = {"causal_gru": "causal_gru", "paper_gru": "paper_gru (paper's graph)", "gru_one_step": "gru_one_step",
+          "mlp_ensemble": "mlp_ensemble"}
+CLOSED_LOOP_MODELS = ("causal_gru", "paper_gru")  #: the models whose closed loop from the onset is checked
 #: an epoch record's key (``dynamics/train.py``) -> its curve's key, for model ``{m}``
 CURVES = {"train_nll": "train.{m}.nll", "horizon": "train.{m}.horizon", "val_rollout_error": "valid.{m}.rollout_error"}
 
@@ -54,16 +59,20 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     norm = Normaliser.fit(train_eps)
     physics = cfg.graph == "physics"
     manifest = read_manifest(decoded)
-    surfaces = manifest.set_index("episode_id")["surface"].reindex(list(train_eps.ids)).fillna("").astype(str)
+    labels = manifest.set_index("episode_id")["surface"].fillna("").astype(str)
+    surfaces = labels.reindex(list(train_eps.ids)).fillna("")
+    val_surfaces = list(labels.reindex(list(val_eps.ids)).fillna(""))
     mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, GRAPHS[cfg.graph], cfg.latent,
                        tuple(train_eps.ids) if physics else (), cfg.substeps,
-                       tuple(surfaces) if physics else (), physics and cfg.sensor_lag)
-    gru = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)  # the one-step baseline's
+                       tuple(surfaces) if physics else (), physics and cfg.sensor_lag, cfg.worlds,
+                       cfg.world_spread)
+    gru = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)  # the paper's graph (baselines)
     digest = dataset_digest(manifest)
 
     def replay(model) -> torch.Tensor:
         """Open-loop predictions of the validation runs; a physics graph replays each in its own fitted world."""
-        own = fit_worlds(model, val_eps) if getattr(getattr(model, "cfg", None), "physics", False) else None
+        physical = getattr(getattr(model, "cfg", None), "physics", False)
+        own = fit_worlds(model, val_eps, surfaces=val_surfaces) if physical else None
         return rollout(model, val_eps, cfg.h, device, own)
 
     def val_score(model) -> float:
@@ -84,6 +93,10 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         ours, history = train(DynamicsModel(mcfg, norm.state()), train_eps, cfg.train, val_score,
                               log("causal_gru"), device)
         models = {"causal_gru": ours}
+        if cfg.baselines and physics:  # the paper's model beside ours, the same recipe and seed
+            torch.manual_seed(cfg.train.seed)
+            models["paper_gru"], _ = train(DynamicsModel(gru, norm.state()), train_eps, cfg.train, val_score,
+                                           log("paper_gru"), device)
         if cfg.baselines:
             one = dataclasses.replace(cfg.train, m=1)
             torch.manual_seed(cfg.train.seed)
@@ -102,8 +115,10 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
                 for e in range(min(cfg.plots, len(val_eps))):
                     plot_rollout(pred, val_eps, e, tmp / "plots" / f"rollout_{val_eps.ids[e]}.png",
                                  f"{val_eps.ids[e]}: model roll-out (orange) vs recorded (blue)")
-        loop = rule_by_surface(ours, val_eps, manifest, cfg.h, device=device)
-        results["causal_gru"] |= {f"closed_loop.{k}": v for k, v in loop.items()}
+        for name in CLOSED_LOOP_MODELS:
+            if name in models:
+                loop = rule_by_surface(models[name], val_eps, manifest, cfg.h, device=device)
+                results[name] |= {f"closed_loop.{k}": v for k, v in loop.items()}
         checkpoint.save(ours, tmp, {"dataset_digest": digest, "val_episodes": val_eps.ids, "history": history})
         mlflow.set_tag(tracking.WEIGHTS_TAG, file_sha256(tmp / checkpoint.WEIGHTS))
         write_json(tmp / "validation.json", results)
@@ -133,7 +148,7 @@ def comparison_table(results: dict[str, dict[str, float]]) -> str:
                                                            "final speed error (km/h)", "stop time error (s)"]
     keys = [f"{g}.rmse@full" for g in GROUPS] + ["normalised_rmse@full", "final_speed_error_kmh",
                                                   "stop_time_error_s"]
-    out = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    out = ["| metric | " + " | ".join(LABELS[n] for n in names) + " |", "|---|" + "---|" * len(names)]
     for label, key in zip(rows, keys, strict=True):
         vals = [results[n][key] for n in names]
         best = min(vals)
@@ -143,22 +158,25 @@ def comparison_table(results: dict[str, dict[str, float]]) -> str:
         tag = "full" if h is None else str(h)
         vals = " | ".join(f"{results[n][f'speed.rmse@{tag}']:.3g}" for n in names)
         horizon_rows.append(f"| speed RMSE, first {tag} steps | {vals} |")
-    return "\n".join(out + horizon_rows) + "\n" + closed_loop_table(results.get("causal_gru", {}))
+    loops = {LABELS[n]: results[n] for n in CLOSED_LOOP_MODELS if n in results}
+    return "\n".join(out + horizon_rows) + "\n" + closed_loop_table(loops)
 
 
-def closed_loop_table(res: dict[str, float]) -> str:
-    """Markdown: the rule braking inside the model from the brake onset vs its recordings (``closed_loop.py``)."""
-    surfaces = sorted({k.split(".")[1] for k in res if k.startswith("closed_loop.")})
-    if not surfaces:
+def closed_loop_table(models: dict[str, dict[str, float]]) -> str:
+    """Markdown: the rule braking inside each model (name -> its results) from the brake onset vs its recordings
+    (``closed_loop.py``), a row per surface and model."""
+    rows = [(s, name, res) for name, res in models.items()
+            for s in sorted({k.split(".")[1] for k in res if k.startswith("closed_loop.")})]
+    if not rows:
         return ""
     out = ["", "Closed loop from the brake onset (`rule` acting on the model's predictions, validation runs "
            "recorded with `rule`):", "",
-           "| surface | mean ax, model (m/s²) | model, 10–90 % of draws | recorded | stop time, model (s) | recorded |",
-           "|---|---|---|---|---|---|"]
-    for s in surfaces:
+           "| surface | model | mean ax, model (m/s²) | model, 10–90 % of draws | recorded | stop time, model (s) "
+           "| recorded |", "|---|---|---|---|---|---|---|"]
+    for s, name, res in sorted(rows, key=lambda r: r[0]):
         r = {k: res[f"closed_loop.{s}.{k}"]
              for k in ("ax_model", "ax_model_p10", "ax_model_p90", "ax_recorded", "stop_s_model", "stop_s_recorded")}
-        out.append(f"| {s} | {r['ax_model']:.3g} | {r['ax_model_p10']:.3g} … {r['ax_model_p90']:.3g} | "
+        out.append(f"| {s} | {name} | {r['ax_model']:.3g} | {r['ax_model_p10']:.3g} … {r['ax_model_p90']:.3g} | "
                    f"{r['ax_recorded']:.3g} | {r['stop_s_model']:.3g} | {r['stop_s_recorded']:.3g} |")
     return "\n".join(out) + "\n"
 

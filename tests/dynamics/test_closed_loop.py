@@ -86,7 +86,9 @@ def test_rule_by_surface_checks_the_rule_runs_per_surface(dataset, episodes, mod
     assert high["high.stop_s_model"] <= 30 * 0.02 + 1e-9
     randoms = EpisodeSet(tr.ids[:2], tr.obs[:2], tr.u[:2], tr.length[:2])
     assert rule_by_surface(model, randoms, man, 20) == {}
-    table = closed_loop_table({f"closed_loop.{k}": v for k, v in (high | split).items()})
-    assert "| high |" in table and "| split |" in table
+    table = closed_loop_table({"ours": {f"closed_loop.{k}": v for k, v in (high | split).items()},
+                               "theirs": {f"closed_loop.{k}": v for k, v in high.items()}})
+    assert "| high | ours |" in table and "| split | ours |" in table and "| high | theirs |" in table
+    assert "| split | theirs |" not in table
     assert f"{high['high.ax_model_p10']:.3g} … {high['high.ax_model_p90']:.3g}" in table
-    assert closed_loop_table({}) == ""
+    assert closed_loop_table({}) == "" and closed_loop_table({"ours": {}}) == ""

@@ -31,8 +31,10 @@ def _obs(v_kmh=40.0, p=0.0, wheel=None, n=1):
     return o
 
 
-def _world(mu=(1.0, 1.0), n=1):
-    return torch.tensor([list(mu)] * n)
+def _world(mu=(1.0, 1.0), n=1, shape=(25.0, 0.4)):
+    """World rows (``worlds.py``): the levels, then one tyre shape on both sides."""
+    a, b = shape
+    return torch.tensor([[*mu, a, a, b, b]] * n)
 
 
 def test_released_brakes_decelerate_the_car_by_its_resistance_only(no_grad):
@@ -108,13 +110,54 @@ def test_each_model_episode_draws_one_recorded_world_from_the_pool(no_grad):
         ph.world.copy_(torch.log(torch.tensor([[1.25, 1.25], [0.5, 0.5], [1.25, 0.5]])))
     gen = torch.Generator().manual_seed(0)
     drawn = ph.draw(64, gen, torch.device("cpu"))
-    rows = {tuple(round(float(x), 3) for x in d) for d in drawn}
+    rows = {tuple(round(float(x), 3) for x in d[:2]) for d in drawn}
     assert rows == {(1.0, 1.0), (0.4, 0.4), (1.0, 0.4)}  # each draw one whole world, every one drawn, no blend
     ph.use_worlds(torch.tensor([1]))
     assert torch.allclose(ph.draw(8, gen, torch.device("cpu"))[:, :2], torch.tensor(0.4))
     ph.use_worlds(None)
     mean = ph.draw(2, None, torch.device("cpu"))  # no generator: the pool's mean (open-loop replay)
     assert float(mean[0, 0]) == pytest.approx((1.0 + 0.4 + 1.0) / 3)
+
+
+def test_surface_worlds_are_one_road_per_label_and_each_run_stays_near_its_road(no_grad):
+    """``worlds: surface``: runs with one surface label share the tyre's shape and their levels lie within the
+    spread of their surface's, whatever the fit does to their own parameters; different labels, and a run without
+    one, are roads of their own (the unlabelled ones one shape among them); a run the model never saw starts on its
+    road and keeps its shape."""
+    from pipeline.dynamics.worlds import WorldTable
+
+    labels = ("high", "low", "high", "", "low", "")
+    tab = WorldTable(6, "surface", labels, spread=0.1)
+    tab.world.copy_(torch.tensor([[9.0, -9.0], [0.3, 0.0], [-9.0, 9.0], [2.0, 2.0], [0.0, 0.0], [-2.0, -2.0]]))
+    tab.group_world.copy_(torch.tensor([[0.4, 0.4], [-0.6, -0.6], [0.0, 0.0], [0.1, 0.1]]))
+    tab.group_shape.copy_(torch.randn(3, 2, 2, generator=torch.Generator().manual_seed(0)) * 0.3)
+    w = tab.worlds()
+    assert w.shape == (6, 6)
+    assert torch.equal(w[0, 2:], w[2, 2:]) and torch.equal(w[1, 2:], w[4, 2:])  # one curve per road
+    assert not torch.allclose(w[0, 2:], w[1, 2:]) and not torch.allclose(w[0, 2:], w[3, 2:])
+    assert torch.equal(w[3, 2:], w[5, 2:]) and not torch.allclose(w[3, :2], w[5, :2])  # unlabelled: own levels
+    assert not hasattr(tab, "shape")  # the shared shape is the run mode's only
+    road = 0.8 * torch.exp(torch.tensor(0.4))
+    assert ((w[[0, 2], :2] / road).log().abs() <= 0.1 + 1e-6).all()  # +-10 % even for a runaway parameter
+    assert float(w[0, 0]) > float(road) > float(w[0, 1])
+    start = tab.start_for(["low", "wet_moon", ""])
+    assert torch.allclose(start[0], tab._rows(torch.tensor([1]), torch.zeros(1, 2))[0])  # its road, no deviation
+    assert torch.allclose(start[1], w.mean(0)) and torch.allclose(start[2], w.mean(0))  # unknown: the mean
+    moved = tab.relevel(start, torch.full((3, 2), 5.0), torch.tensor([True, False, False]))
+    assert float(moved[0, 0] / start[0, 0]) == pytest.approx(float(torch.exp(torch.tensor(0.1))), rel=1e-4)
+    assert float(moved[1, 0] / start[1, 0]) == pytest.approx(float(torch.exp(torch.tensor(4.0))), rel=1e-4)
+    assert torch.equal(moved[:, 2:], start[:, 2:])
+    drawn = tab.draw(32, torch.Generator().manual_seed(0), torch.device("cpu"))
+    assert all(any(torch.equal(d, r) for r in w) for d in drawn)  # whole recorded worlds, no blend
+    run = WorldTable(2, "run")
+    assert torch.equal(run.worlds()[:, 2:], torch.tensor([[25.0, 25.0, 0.4, 0.4]] * 2))  # one shape for all
+    with pytest.raises(ValueError, match="unknown worlds mode 'lane'; known: run, surface"):
+        WorldTable(2, "lane")
+    cfg = ModelConfig(h=4, hidden=8, fc=(8,), graph=PHYSICS_GRAPH, worlds=("a", "b"), surfaces=("high", "high"),
+                      world_mode="surface", world_spread=0.05)
+    back = ModelConfig.from_json(cfg.to_json())
+    assert (back.world_mode, back.world_spread) == ("surface", 0.05)
+    assert DynamicsModel(back).physics.group_world.shape == (1, 2)
 
 
 def test_a_physics_graph_model_rolls_out_saves_and_loads(tmp_path, no_grad):
@@ -169,10 +212,13 @@ def test_late_sensors_read_the_car_behind_and_the_roll_out_carries_the_car_itsel
     assert ModelConfig.from_json(cfg.to_json()).sensor_lag
 
 
-def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(dataset, episodes, norm, seeded):
+@pytest.mark.parametrize("mode", ["run", "surface"])
+def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(dataset, episodes, norm, seeded, mode,
+                                                                                tmp_path):
     """Fitted on the small dataset (asphalt rule, asphalt random, wet-basalt random), both asphalt runs' worlds
     carry more friction than the basalt run's; a surface's closed loop draws only its own runs' worlds, and a run
-    the model never saw gets a world of its own."""
+    the model never saw gets a world of its own. With ``surface`` worlds both asphalt runs are one curve, and the
+    fitted model saves and loads with its roads."""
     import numpy as np
 
     from pipeline.dataset import read_manifest
@@ -184,7 +230,7 @@ def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(
     man = read_manifest(dataset).set_index("episode_id")
     surfaces = [man.loc[i, "surface"] for i in tr.ids]
     model = DynamicsModel(ModelConfig(h=20, hidden=16, fc=(16,), dropout=0.0, graph=PHYSICS_GRAPH,
-                                      worlds=tuple(tr.ids), surfaces=tuple(surfaces)), norm)
+                                      worlds=tuple(tr.ids), surfaces=tuple(surfaces), world_mode=mode), norm)
     opt = torch.optim.Adam([{"params": [q for n, q in model.named_parameters() if not n.startswith("physics.")]},
                             {"params": model.physics.parameters(), "lr": 3e-2}], lr=1e-3)
     gen = torch.Generator().manual_seed(0)
@@ -195,7 +241,7 @@ def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(
             opt.zero_grad()
             loss.backward()
             opt.step()
-    mu = model.physics.worlds().mean(1)
+    mu = model.physics.worlds()[:, :2].detach().mean(1)
     low = surfaces.index("low")
     assert all(float(mu[i]) > float(mu[low]) for i, s in enumerate(surfaces) if s == "high")
     with surface_worlds(model, "high"):
@@ -203,16 +249,26 @@ def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(
     highs = model.physics.worlds(torch.tensor([i for i, s in enumerate(surfaces) if s == "high"]))
     assert all(any(torch.allclose(d, h_) for h_ in highs) for d in drawn)
     assert model.physics.pool is None  # every world again after the block
-    own = fit_worlds(model, val, steps=30)
-    start = model.physics.w0 * model.physics.world.detach().mean(0).exp()
-    assert own.shape == (1, 2) and np.isfinite(own.numpy()).all() and not torch.allclose(own[0], start, atol=1e-3)
+    if mode == "surface":
+        a, b = (model.physics.worlds(torch.tensor([i])).detach() for i, s in enumerate(surfaces) if s == "high")
+        assert torch.equal(a[0, 2:], b[0, 2:]) and float((a[0, 0] / b[0, 0]).log().abs()) <= 0.2 + 1e-6
+        checkpoint.save(model, tmp_path / "m")
+        back = checkpoint.load(tmp_path / "m")
+        assert back.physics.mode == "surface" and torch.equal(back.physics.worlds(), model.physics.worlds())
+    with pytest.raises(ValueError, match="2 surface labels for 1 episodes"):
+        fit_worlds(model, val, steps=1, surfaces=["split", "high"])
+    own = fit_worlds(model, val, steps=30, surfaces=[man.loc[val.ids[0], "surface"]])
+    start = model.physics.worlds().detach().mean(0)  # split friction: no training run of it, the mean world
+    assert own.shape == (1, 6) and np.isfinite(own.numpy()).all() and not torch.allclose(own[0], start, atol=1e-3)
+    assert torch.equal(own[0, 2:], start[2:])  # the fit moves the level only, the shape is the model's
     assert all(q.requires_grad for q in model.parameters())  # the fit froze the model only while it ran
 
 
 def test_the_stage_trains_validates_and_saves_a_physics_graph(dataset, episodes, mlflow_home, tmp_path):
     """``dynamics.graph: physics`` through the ``train_dynamics`` stage (real MLflow, the small dataset): the
     validation replays each validation run in a world fitted to it, the closed loop runs on the split-friction
-    validation run (no training run on that surface: every world), and the saved model loads with its worlds."""
+    validation run (no training run on that surface: every world), the paper's GRU graph is trained and checked
+    beside it, and the saved model loads with its worlds (one per recorded surface)."""
     import json
 
     import yaml
@@ -220,15 +276,23 @@ def test_the_stage_trains_validates_and_saves_a_physics_graph(dataset, episodes,
     from pipeline.stages import train_dynamics
 
     params = {"dynamics": {"graph": "physics", "hidden": 16, "fc": [16], "epochs": 2, "m": 3, "eval_every": 1,
-                           "baselines": False, "plots": 1, "threads": 1, "device": "cpu", "sensor_lag": True}}
+                           "baselines": True, "ensemble_members": 2, "ensemble_epochs": 1, "plots": 1,
+                           "threads": 1, "device": "cpu", "sensor_lag": True, "worlds": "surface"}}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     out, metrics_path = tmp_path / "dynamics", tmp_path / "metrics.json"
     results = train_dynamics.run(tmp_path / "params.yaml", dataset, out, metrics_path)
-    assert set(results) == {"causal_gru"} and results["causal_gru"]["normalised_rmse@full"] > 0
-    assert {k.split(".")[1] for k in results["causal_gru"] if k.startswith("closed_loop.")} == {"split"}
+    assert set(results) == {"causal_gru", "paper_gru", "gru_one_step", "mlp_ensemble"}
+    assert results["causal_gru"]["normalised_rmse@full"] > 0
+    for name in ("causal_gru", "paper_gru"):
+        assert {k.split(".")[1] for k in results[name] if k.startswith("closed_loop.")} == {"split"}
+    table = (out / "validation.md").read_text()
+    assert "| metric | causal_gru | paper_gru (paper's graph) | gru_one_step | mlp_ensemble |" in table
+    assert "| split | causal_gru |" in table and "| split | paper_gru (paper's graph) |" in table
     back = checkpoint.load(out)
     assert back.cfg.physics and back.cfg.worlds == tuple(episodes[0].ids) and back.cfg.sensor_lag
-    assert float(back.physics.lags().min()) > 0.0 and float(back.physics.lags().max()) < 1.0  # fitted, in range
+    assert back.physics.mode == "surface" and back.physics.group_world.shape == (2, 2)  # high, low
+    lags = back.physics.lags().detach()
+    assert float(lags.min()) > 0.0 and float(lags.max()) < 1.0  # fitted, in range
     from pipeline.dataset import read_manifest
     man = read_manifest(dataset).set_index("episode_id")
     assert back.cfg.surfaces == tuple(man.loc[i, "surface"] for i in back.cfg.worlds)  # per-surface draws

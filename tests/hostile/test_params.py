@@ -84,6 +84,7 @@ VALUES = [
                                       "first update needs a complete transition"),
     ({"decode.brake_off_n": 50.0}, "decode.brake_off_n = 50: must be at most brake_on_n (30): a press is released "
                                    "below it"),
+    ({"dynamics.worlds": "lane"}, "dynamics.worlds = 'lane': must be one of run, surface"),
     ({"dynamics.graph": "physics", "dynamics.latent": 2},
      "dynamics.latent = 2: must be 0 with graph: physics (the physics graph draws recorded worlds)"),
     ({"policy": 3}, "policy = 3: must be a mapping of its keys"),
