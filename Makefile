@@ -4,18 +4,31 @@ PYTHON  ?= python3
 BIN     := $(CURDIR)/$(VENV)/bin
 PROFILE ?= default
 PORT    ?= 5000
+SERVER_PORT ?= 5050
+LOCK    := requirements.lock
 export PATH := $(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 export DO_NOT_TRACK := 1
 
-.PHONY: install repro test test-fast lint bench docs ui browser screenshots clean
+.PHONY: install lock repro test test-fast lint bench docs ui server browser screenshots clean
 
-$(VENV)/.installed: pyproject.toml
+# The resolved set is pinned in $(LOCK): installing it resolves nothing (`make lock` refreshes it).
+$(VENV)/.installed: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install -q -e '.[dev]'
+	$(BIN)/pip install -q -r $(LOCK)
+	$(BIN)/pip install -q --no-deps -e '.[dev,team]'
 	touch $@
 
 install: $(VENV)/.installed
+
+# A fresh resolution of pyproject.toml's dependencies (dev and team extras included) in a scratch venv, frozen;
+# torch keeps the release pyproject.toml pins (the CPU build's local "+cpu" tag is dropped).
+lock:  ## refresh requirements.lock from pyproject.toml (after changing a dependency; a few minutes)
+	rm -rf .lock-venv && $(PYTHON) -m venv .lock-venv
+	.lock-venv/bin/pip install -q -e '.[dev,team]'
+	{ echo "# make lock: pyproject.toml's dependencies (extras dev, team) resolved and frozen on $$(date -u +%F)"; \
+	  .lock-venv/bin/pip freeze --exclude-editable | sed -E 's/^(torch==[0-9.]+)\+cpu$$/\1/'; } > $(LOCK).tmp
+	mv $(LOCK).tmp $(LOCK) && rm -rf .lock-venv
 
 # A profile holds for this one run: `reinvbc params --use` rewrites params.yaml and keeps yours byte for byte in
 # .reinvbc/, and the trap puts it back however the run ends; a plain `make repro` takes back a profile a killed run
@@ -46,6 +59,9 @@ docs: install  ## refresh the generated tables of README.md and docs/*.md, and t
 
 ui: install  ## MLflow UI over this project's store on 127.0.0.1:5000 (PORT=...); prints the pages' addresses
 	$(BIN)/reinvbc ui --root $(CURDIR) --port $(PORT)
+
+server: install  ## a team's tracking server on this machine (PostgreSQL + mlflow server, 127.0.0.1:SERVER_PORT)
+	$(BIN)/reinvbc server --port $(SERVER_PORT)
 
 # Debian's chromium for the browser test (tests/ui) and `make screenshots`; Playwright drives it, its own
 # browser downloads are never used.

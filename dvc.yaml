@@ -11,6 +11,8 @@
 # The cost: DVC's run-cache skips stages with persisted outputs (dvc/stage/cache.py), so going back to an
 # earlier set of params re-runs the stage instead of restoring the old outputs from the run-cache
 # (`dvc checkout` after `git checkout` of dvc.lock still restores them from the cache).
+# Metrics files are cached like every other output, so that `dvc push` / `dvc pull` carry them to a teammate with
+# the rest (README "Running as a team"): git holds dvc.lock, the remote holds every file it names.
 stages:
   collect:
     cmd: reinvbc collect --params params.yaml --out data/raw --metrics metrics/collect.json
@@ -26,7 +28,6 @@ stages:
           persist: true
     metrics:
       - metrics/collect.json:
-          cache: false
           persist: true
 
   decode:
@@ -46,7 +47,6 @@ stages:
           persist: true
     metrics:
       - metrics/decode.json:
-          cache: false
           persist: true
 
   train_dynamics:
@@ -64,7 +64,6 @@ stages:
           persist: true
     metrics:
       - metrics/dynamics.json:
-          cache: false
           persist: true
 
   train_policy:
@@ -84,7 +83,6 @@ stages:
           persist: true
     metrics:
       - metrics/policy.json:
-          cache: false
           persist: true
 
   evaluate:
@@ -108,7 +106,6 @@ stages:
           persist: true
     metrics:
       - metrics/evaluate.json:
-          cache: false
           persist: true
 
 plots:

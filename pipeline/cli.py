@@ -8,7 +8,7 @@ import re
 import sys
 from pathlib import Path
 
-from pipeline import ui
+from pipeline import server, ui
 from pipeline.names import CONTROLLER_NAMES, SCENARIO_NAMES, TRACK_NAMES
 
 TAGLINE = "ReinVBC: learn an anti-lock braking controller from test-track CAN logs by offline model-based RL."
@@ -37,6 +37,7 @@ COMMANDS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("params", "profiles (default, tiny, paper): print one, put one in force for a run, take it back"),
         ("graph", "draw the dynamics model's causal graph (PNG)"),
         ("ui", "the MLflow UI over the project's store, opened on the runs; prints the pages' addresses"),
+        ("server", "a team's tracking server on this machine to try out: PostgreSQL + mlflow server"),
     )),
 )
 SHORT_HELP = {name: text for _, rows in COMMANDS for name, text in rows}
@@ -102,7 +103,7 @@ def _cmd_decode(a: argparse.Namespace) -> int:
     cfg = _decode_cfg(a)
     if a.whole_log:
         cfg = dataclasses.replace(cfg, params=dataclasses.replace(cfg.params, segment="whole"))
-    result = decode.run(a.inputs, cfg, a.out, a.metrics, track=not a.no_track, force=a.force)
+    result = decode.run(a.inputs, cfg, a.out, a.metrics, track=not a.no_track, force=a.force, ray=a.ray)
     c = result.counts()
     if a.json:
         print(json.dumps({"counts": c, "out": str(a.out), "quality": f"{a.out}/quality.json",
@@ -310,7 +311,7 @@ def _training_args(p: argparse.ArgumentParser, out: str, what: str, metrics: str
 def _cmd_train_policy(a: argparse.Namespace) -> int:
     from pipeline.stages import train_policy
 
-    result = train_policy.run(a.params, a.decoded, a.dynamics, a.out, a.metrics)
+    result = train_policy.run(a.params, a.decoded, a.dynamics, a.out, a.metrics, ray=a.ray)
     if a.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -430,6 +431,9 @@ def _decode_options(p: argparse.ArgumentParser, what: str = "logs") -> None:
                    "params.yaml (default: the built-in ones)")
     if what == "logs":
         p.add_argument("--workers", type=int, help="logs decoded in parallel (default: 2)")
+        p.add_argument("--ray", metavar="ADDRESS", help="fan the logs out on the Ray cluster at ADDRESS (host:port "
+                       "of `ray start --head`, or auto) instead of --workers; the same files byte for byte "
+                       "(default: $REINVBC_RAY_ADDRESS, else this machine)")
 
 
 def _unverified_option(p: argparse.ArgumentParser, what: str) -> None:
@@ -527,6 +531,8 @@ def build_parser() -> argparse.ArgumentParser:
               "policy as a new version of the model 'reinvbc-policy'. Prints the selected policy against abs.")
     _training_args(tp, "data/policy", "policy folder", "metrics/policy.json")
     tp.add_argument("--dynamics", default="data/dynamics", help="dynamics model folder (default: %(default)s)")
+    tp.add_argument("--ray", metavar="ADDRESS", help="train the seeds on the Ray cluster at ADDRESS, one task (and "
+                    "one MLflow child run) each (default: $REINVBC_RAY_ADDRESS, else one after the other here)")
     _json_option(tp, "every check value (all controllers, simulator and model)")
     tp.set_defaults(func=_cmd_train_policy)
 
@@ -636,6 +642,7 @@ def build_parser() -> argparse.ArgumentParser:
     gr.set_defaults(func=_cmd_graph)
 
     ui.add_options(_add(sub, "ui", ui.DESCRIPTION)).set_defaults(func=ui.serve)
+    server.add_options(_add(sub, "server", server.DESCRIPTION)).set_defaults(func=server.serve)
 
     s = _add(sub, "simulate", "Simulate one emergency stop and print its braking metrics (distance, deviation, "
              "lock-up, stopping efficiency).")

@@ -1,7 +1,8 @@
 """MLflow in one place: a sqlite store and a file artefact root inside the project, telemetry off.
 
 Backend ``sqlite:///<root>/mlflow.db``, artefacts under ``<root>/mlruns/`` (the experiment is created with that
-artifact location), one experiment ``reinvbc``. Every stage run gets the git commit, the stage name and its
+artifact location), one experiment ``reinvbc``; or a team's server when ``MLFLOW_TRACKING_URI`` says so
+(:mod:`pipeline.backend`). Every stage run gets the git commit, the stage name and its
 parameters. ``<root>`` is the working directory, or ``REINVBC_HOME`` when set (tests point it at a temp dir).
 
 Metrics go through :func:`log_metrics` (the project's dotted keys under ``/``-grouped MLflow names,
@@ -18,9 +19,7 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
-import sys
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -32,10 +31,11 @@ for _k, _v in OFFLINE_ENV.items():
 
 import mlflow  # noqa: E402  (telemetry must be off before import)
 
+from pipeline import backend  # noqa: E402
+from pipeline.orphans import FAILED_TAG, fail_orphans, owner_tags  # noqa: E402,F401  (re-exported)
 from pipeline.store import EXPERIMENT, relocate  # noqa: E402  (stdlib only; EXPERIMENT: the one experiment)
 
 WEIGHTS_TAG = "weights_sha256"  #: a run's (or a model version's) weights file, by content
-FAILED_TAG = "reinvbc.failed_reason"  #: why :func:`fail_orphans` marked a run FAILED
 NOTE_TAG = "mlflow.note.content"  #: a run's description in the MLflow UI
 DATASET_NAME = "reinvbc-decoded"  #: the decoded dataset, as an MLflow dataset (:func:`log_dataset`)
 
@@ -48,17 +48,57 @@ def project_root() -> Path:
 def configure(root: str | Path | None = None) -> str:
     """Point MLflow at the project's store; returns the experiment id (created on first use).
 
-    A store moved or copied here from another folder is first made to refer to ``<root>/mlruns``
+    The store is the team's when ``MLFLOW_TRACKING_URI`` names one and no ``root`` is given
+    (:mod:`pipeline.backend`; the server then decides where artefacts go), else ``<root>/mlflow.db``. A store
+    moved or copied here from another folder is first made to refer to ``<root>/mlruns``
     (:func:`pipeline.store.relocate`, one line on stderr when it rewrites anything).
     """
+    return configure_experiment(EXPERIMENT, root)
+
+
+def configure_experiment(name: str, root: str | Path | None = None) -> str:
+    """:func:`configure` for experiment ``name`` (the search's trials have their own, ``reinvbc-search``)."""
+    shared = None if root else backend.shared_uri(root=project_root())
+    if shared:
+        mlflow.set_tracking_uri(shared)
+        return _experiment(None, name)
     root = Path(root).resolve() if root else project_root()
     relocate(root)
     (root / "mlruns").mkdir(parents=True, exist_ok=True)
-    mlflow.set_tracking_uri(f"sqlite:///{root / 'mlflow.db'}")
-    exp = mlflow.get_experiment_by_name(EXPERIMENT)
-    if exp is None:
-        return mlflow.create_experiment(EXPERIMENT, artifact_location=(root / "mlruns").as_uri())
-    return exp.experiment_id
+    backend.own(backend.embedded_uri(root))
+    mlflow.set_tracking_uri(backend.embedded_uri(root))
+    return _experiment((root / "mlruns").as_uri(), name)
+
+
+def _experiment(artifact_location: str | None, name: str = EXPERIMENT) -> str:
+    """The id of experiment ``name``, created (artefacts at ``artifact_location``, None: the server's) when
+    missing; a teammate's pipeline creating it at the same moment is not an error."""
+    from mlflow.exceptions import MlflowException
+
+    exp = mlflow.get_experiment_by_name(name)
+    if exp is not None:
+        return exp.experiment_id
+    try:
+        return mlflow.create_experiment(name, artifact_location=artifact_location)
+    except MlflowException:
+        exp = mlflow.get_experiment_by_name(name)
+        if exp is None:
+            raise
+        return exp.experiment_id
+
+
+def store_label(root: str | Path | None = None) -> str:
+    """The store :func:`configure` uses, for messages: the server's address (no password) or the sqlite file."""
+    shared = None if root else backend.shared_uri(root=project_root())
+    if shared:
+        return f"the MLflow store at {backend.redact(shared)}"
+    return str((Path(root).resolve() if root else project_root()) / "mlflow.db")
+
+
+def store_missing() -> bool:
+    """Whether the store :func:`configure` would use is an embedded one that does not exist yet (a shared store
+    is never missing: it is asked, and answers with an error, when it is not there)."""
+    return backend.shared_uri(root=project_root()) is None and not (project_root() / "mlflow.db").is_file()
 
 
 def git_commit(root: str | Path | None = None) -> str:
@@ -107,9 +147,16 @@ def stage_run(stage: str, params: Mapping[str, Any], tags: Mapping[str, str] | N
 def nested_run(name: str, parent: mlflow.ActiveRun, tags: Mapping[str, str] | None = None,
                description: str | None = None) -> mlflow.ActiveRun:
     """A run nested in the stage's ``parent`` run (one per seed), with the owner tags from its start."""
+    return child_run(name, parent.info.run_id, parent.info.experiment_id, tags, description)
+
+
+def child_run(name: str, parent_run_id: str, experiment_id: str, tags: Mapping[str, str] | None = None,
+              description: str | None = None) -> mlflow.ActiveRun:
+    """A run nested in run ``parent_run_id``, opened in the parent's process (inside its active run) or in another
+    one (a seed's Ray task), with the owner tags of the process that opens it."""
     extra = {NOTE_TAG: description} if description else {}
-    return mlflow.start_run(run_name=name, nested=True, experiment_id=parent.info.experiment_id,
-                            tags={**owner_tags(), **(tags or {}), **extra})
+    return mlflow.start_run(run_name=name, nested=mlflow.active_run() is not None, parent_run_id=parent_run_id,
+                            experiment_id=experiment_id, tags={**owner_tags(), **(tags or {}), **extra})
 
 
 def describe(text: str) -> None:
@@ -177,55 +224,6 @@ def alias_version(model: str, alias: str):
         return mlflow.MlflowClient().get_model_version_by_alias(model, alias)
     except MlflowException:
         return None
-
-
-def _start_ticks(pid: int) -> str | None:
-    """When process ``pid`` started (clock ticks since boot, Linux ``/proc``), or None where unknown."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    return stat[stat.rindex(")") + 2:].split()[19]  # field 22, counted after "pid (comm)"
-
-
-def owner_tags() -> dict[str, str]:
-    """Tags naming this process, for a run it opens: pid, host and (Linux) the pid's start time."""
-    tags = {"reinvbc.pid": str(os.getpid()), "reinvbc.host": socket.gethostname()}
-    start = _start_ticks(os.getpid())
-    return tags | ({"reinvbc.pid_start": start} if start else {})
-
-
-def _alive(pid: int, start: str | None) -> bool:
-    """Whether ``pid`` is still the process that was recorded (same start time, where both are known)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's process: alive
-        pass
-    now = _start_ticks(pid)
-    return not (start and now and now != start)
-
-
-def fail_orphans(exp_id: str) -> list[str]:
-    """Mark FAILED the RUNNING runs of experiment ``exp_id`` whose owning process (:func:`owner_tags`) on this
-    host no longer exists — killed or crashed without closing them; returns their ids. Runs of other hosts, of
-    live processes, or without owner tags are left alone."""
-    client = mlflow.MlflowClient()
-    host, me = socket.gethostname(), os.getpid()
-    failed = []
-    for run in client.search_runs([exp_id], "attributes.status = 'RUNNING'", max_results=1000):
-        tags = run.data.tags
-        pid = tags.get("reinvbc.pid", "")
-        if tags.get("reinvbc.host") != host or not pid.isdigit() or _alive(int(pid), tags.get("reinvbc.pid_start")):
-            continue
-        why = (f"process {pid} on {host} ended without closing the run (killed or crashed); marked FAILED at the "
-               f"start of a later stage (pid {me})")
-        client.set_tag(run.info.run_id, FAILED_TAG, why)
-        client.set_terminated(run.info.run_id, "FAILED")
-        print(f"reinvbc: MLflow run {run.info.run_id} ({run.info.run_name}): {why}", file=sys.stderr)
-        failed.append(run.info.run_id)
-    return failed
 
 
 def find_run(stage: str, tag: str, value: str) -> str | None:

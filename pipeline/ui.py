@@ -4,7 +4,8 @@ MLflow 3's UI opens an experiment on its GenAI pages ("Send your first trace") u
 model-training view: :func:`urls` gives the addresses with ``?workflowType=machine_learning``. The server is
 ``mlflow server`` over ``sqlite:///<root>/mlflow.db`` with one worker and no job runner (it answers in 25-35 s on
 two cores; four workers and the job runner took about two minutes), bound to 127.0.0.1 unless told otherwise.
-Ctrl-C (or SIGTERM) stops the server and every process it started.
+Ctrl-C (or SIGTERM) stops the server and every process it started. With ``MLFLOW_TRACKING_URI`` set to a team's
+server (:mod:`pipeline.backend`) and no ``--root``, nothing is started: it prints that server's pages.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import sys
 import time
 import urllib.request
 from pathlib import Path
+
+from pipeline import backend
 
 ML_VIEW = "workflowType=machine_learning"  #: the query that opens MLflow 3's model-training pages
 #: No job runner: its nine huey consumers serve GenAI jobs (scorers, trace roll-ups) the project has none of, and
@@ -44,11 +47,12 @@ def run_url(base: str, experiment_id: str, run_id: str) -> str:
     return f"{base}/#/experiments/{experiment_id}/runs/{run_id}/model-metrics?{ML_VIEW}"
 
 
-def ready_text(experiment_id: str, pages: dict[str, str]) -> str:
-    """What a user reads once the UI answers: the addresses, and where runs, models and the registry are."""
+def ready_text(experiment_id: str, pages: dict[str, str], where: str = "Ctrl-C stops it.") -> str:
+    """What a user reads once the UI answers: the addresses, and where runs, models and the registry are.
+    ``where``: what the first line says after the experiment (who runs the server)."""
     from pipeline.tracking import EXPERIMENT
 
-    return (f"\nMLflow UI is up (experiment '{EXPERIMENT}', id {experiment_id}). Ctrl-C stops it.\n"
+    return (f"\nMLflow UI is up (experiment '{EXPERIMENT}', id {experiment_id}). {where}\n"
             f"  runs:           {pages['runs']}\n"
             f"  logged models:  {pages['models']}\n"
             f"  model registry: {pages['registry']}\n"
@@ -130,6 +134,18 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+@contextlib.contextmanager
+def until_interrupted():
+    """Inside the block SIGINT and SIGTERM raise KeyboardInterrupt (a server in the foreground stops on either);
+    the previous handlers come back after it."""
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def add_options(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The UI's options on ``p`` (``python -m pipeline.ui`` and ``reinvbc ui`` share them)."""
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default: %(default)s, this machine only)")
@@ -157,10 +173,41 @@ def main(argv: list[str] | None = None) -> int:
     return serve(build_parser().parse_args(argv))
 
 
+def team_ui(shared: str) -> int:
+    """``MLFLOW_TRACKING_URI`` names the team's store: print the pages of its server (nothing is started here);
+    a database, or a server that does not answer, is one line and exit status 2."""
+    from pipeline import tracking
+
+    if not backend.is_server(shared):
+        print(f"reinvbc ui: error: {backend.ENV} names a database ({backend.redact(shared)}), not a server to open: "
+              "start one over it (`reinvbc server`, or `mlflow server --backend-store-uri ...`) and set "
+              f"{backend.ENV} to its address", file=sys.stderr)
+        return 2
+    try:
+        with urllib.request.urlopen(f"{shared}/health", timeout=10) as r:
+            r.read()
+        exp_id = tracking.configure()
+    except Exception as exc:  # noqa: BLE001  (any failure to reach it is the same answer to the user)
+        print(f"reinvbc ui: error: the tracking server {shared} does not answer ({exc}); is it running?",
+              file=sys.stderr)
+        return 2
+    print(ready_text(exp_id, urls(shared, exp_id), where=f"The team's server ({backend.ENV}); nothing was started "
+                                                         "here."), flush=True)
+    return 0
+
+
 def serve(args: argparse.Namespace) -> int:
     """Start the UI, print where things are, serve until Ctrl-C; returns the exit status."""
     from pipeline import tracking
 
+    if not args.root:
+        try:
+            shared = backend.shared_uri(root=tracking.project_root())
+        except backend.TrackingUriError as exc:
+            print(f"reinvbc ui: error: {exc}", file=sys.stderr)
+            return 2
+        if shared:
+            return team_ui(shared)
     root = Path(args.root).resolve() if args.root else tracking.project_root()
     if not port_free(args.host, args.port):
         print(f"reinvbc ui: error: {args.host}:{args.port} is in use (another MLflow UI?); choose another with "
@@ -176,26 +223,24 @@ def serve(args: argparse.Namespace) -> int:
         return 2
     base = base_url(args.host, args.port)
     print(f"reinvbc ui: starting MLflow over {root / 'mlflow.db'} (about 30 s) ...", flush=True)
-    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     proc = None
-    try:
-        proc = subprocess.Popen(server_command(root, args.host, args.port, args.workers), cwd=root,
-                                start_new_session=True, env={**os.environ, **tracking.OFFLINE_ENV, **SERVER_ENV})
-        wait_until_up(proc, base, args.timeout)
-        print(ready_text(exp_id, urls(base, exp_id)), flush=True)
-        return proc.wait()
-    except KeyboardInterrupt:
-        return 0
-    except (RuntimeError, TimeoutError) as exc:
-        print(f"reinvbc ui: error: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        if proc is not None:
-            stop(proc)
-            print("reinvbc ui: MLflow stopped", file=sys.stderr)
-
+    with until_interrupted():
+        try:
+            proc = subprocess.Popen(server_command(root, args.host, args.port, args.workers), cwd=root,
+                                    start_new_session=True,
+                                    env={**os.environ, **tracking.OFFLINE_ENV, **SERVER_ENV})
+            wait_until_up(proc, base, args.timeout)
+            print(ready_text(exp_id, urls(base, exp_id)), flush=True)
+            return proc.wait()
+        except KeyboardInterrupt:
+            return 0
+        except (RuntimeError, TimeoutError) as exc:
+            print(f"reinvbc ui: error: {exc}", file=sys.stderr)
+            return 1
+        finally:
+            if proc is not None:
+                stop(proc)
+                print("reinvbc ui: MLflow stopped", file=sys.stderr)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -20,6 +21,8 @@ TOYOTA_SIGNALS = PROJECT_FIXTURES / "dbc" / "toyota_signals.yaml"  #: its signal
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("DO_NOT_TRACK", "1")
+# a developer's team server (pipeline/backend.py) never receives the tests' runs: each test picks its store
+os.environ.pop("MLFLOW_TRACKING_URI", None)
 
 
 def copy_project(dst: Path) -> None:
@@ -31,6 +34,28 @@ def copy_project(dst: Path) -> None:
         if (ROOT / f).is_file():
             (dst / f).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / f, dst / f)
+
+
+def run_ok(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 600) -> str:
+    """Run ``cmd`` in ``cwd``; its stdout and stderr, after asserting it succeeded (both shown when not)."""
+    res = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    assert res.returncode == 0, f"{cmd} failed:\n{res.stdout}\n{res.stderr}"
+    return res.stdout + res.stderr
+
+
+def tiny_project(dst: Path) -> dict[str, str]:
+    """A git repository in ``dst`` holding a copy of this project's files on the tiny profile, committed; returns
+    the environment to run its commands in (this venv's tools, the copy's code, the embedded store)."""
+    copy_project(dst)
+    bindir = str(Path(sys.executable).parent)
+    env = {**os.environ, "PATH": bindir + os.pathsep + os.environ["PATH"], "PYTHONPATH": str(dst),
+           "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+    env.pop("REINVBC_HOME", None)
+    run_ok(["git", "init", "-q"], dst, env)
+    run_ok(["reinvbc", "params", "--profile", "tiny", "--write", "params.yaml"], dst, env)
+    run_ok(["git", "add", "-A"], dst, env)
+    run_ok(["git", "commit", "-qm", "tiny"], dst, env)
+    return env
 
 
 @pytest.fixture

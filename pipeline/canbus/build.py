@@ -18,7 +18,7 @@ from tqdm import tqdm
 from pipeline.canbus.corpus import deterministic_split, episode_stems, run_sheet_of
 from pipeline.canbus.dbc import file_sha256, load_dbc
 from pipeline.canbus.decode import DecodeParams, decode_log, episode_meta
-from pipeline.canbus.quality import ACCEPTED, QUARANTINED, WARNINGS
+from pipeline.canbus.quality import ACCEPTED, QUARANTINED, WARNINGS, QualityReport
 from pipeline.canbus.signalmap import SEGMENTATION_CHANNELS, load_signal_map
 from pipeline.dataset import EPISODES_DIR, MANIFEST, dataset_digest, write_episode, write_manifest
 from pipeline.fileio import atomic_dir, check_apart, write_json, write_text
@@ -51,6 +51,16 @@ def decode_context(dbc: str | None, signals: str, require: tuple[str, ...] = SEG
 
 def _decode_one(log: Path, stem: str, out: Path, dbc: str | None, signals: str, prm: DecodeParams, val_share: float,
                 root: Path | None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """One log's manifest rows (its episodes written under ``out``) and quality report; a log whose decoding
+    raises (gone or unreadable when its turn came, a decoder bug) is quarantined with the error as its reason."""
+    try:
+        return _decode_log(log, stem, out, dbc, signals, prm, val_share, root)
+    except Exception as exc:  # noqa: BLE001  (one log's failure must not lose the others)
+        return _failed(log, f"{type(exc).__name__}: {' '.join(str(exc).split())}", root)
+
+
+def _decode_log(log: Path, stem: str, out: Path, dbc: str | None, signals: str, prm: DecodeParams, val_share: float,
+                root: Path | None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     db, smap, dbc_sha, map_sha = decode_context(dbc, signals, prm.required_channels)
     res = decode_log(log, db, smap, prm)
     report = res.report.as_dict()
@@ -82,6 +92,30 @@ def _decode_one(log: Path, stem: str, out: Path, dbc: str | None, signals: str, 
     return rows, report
 
 
+def _decode_here(job, logs: list[Path], stems: dict[Path, str], workers: int, progress: bool) -> list:
+    """``job(log, stem)`` for every log on this machine, in ``workers`` processes, in the logs' order."""
+    bar = tqdm(total=len(logs), desc="decode", unit="log", disable=not progress)
+    results = []
+    if workers > 1 and len(logs) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for r in pool.map(job, logs, [stems[p] for p in logs], chunksize=max(1, len(logs) // (4 * workers))):
+                results.append(r)
+                bar.update()
+    else:
+        for log in logs:
+            results.append(job(log, stems[log]))
+            bar.update()
+    bar.close()
+    return results
+
+
+def _failed(log: Path, error: str, root: Path | None) -> tuple[list, dict[str, Any]]:
+    """The quarantine report of a log whose decode task failed (raised, or lost its worker): no episode."""
+    report = QualityReport(file=str(log), fatal=[f"decoding failed: {error}"]).as_dict()
+    report["path"] = _rel(log, root)
+    return [], report
+
+
 def _rel(p: Path, root: Path | None) -> str:
     try:
         return str(p.resolve().relative_to(root.resolve())) if root else str(p)
@@ -92,10 +126,14 @@ def _rel(p: Path, root: Path | None) -> str:
 def build_dataset(logs: list[Path], out: str | Path, signals: str | Path, dbc: str | Path | None = None,
                   prm: DecodeParams | None = None, workers: int = 1, val_share: float = 1 / 6,
                   strict: bool = False, root: Path | None = None, progress: bool = True,
-                  force: bool = False) -> BuildResult:
+                  force: bool = False, ray: str | None = None) -> BuildResult:
     """Decode ``logs`` into ``out``. Fails (``ValueError``) when no log is usable, or with ``strict`` when any
     log is quarantined; the old ``out`` is then left as it was. ``out`` must not be or hold an input, and an
-    existing ``out`` must be a dataset (``manifest.parquet``) unless ``force``."""
+    existing ``out`` must be a dataset (``manifest.parquet``) unless ``force``.
+
+    ``workers``: processes on this machine; ``ray``: the address of a Ray cluster to fan the logs out on instead
+    (:mod:`pipeline.fanout`; the same files byte for byte). A log whose decoding raises, or whose Ray worker
+    dies, is quarantined with the error as its reason; the others are kept."""
     if not logs:
         raise ValueError("no CAN logs to decode")
     prm = prm or DecodeParams()
@@ -106,20 +144,13 @@ def build_dataset(logs: list[Path], out: str | Path, signals: str | Path, dbc: s
         (tmp / EPISODES_DIR).mkdir()
         job = functools.partial(_decode_one, out=tmp, dbc=str(dbc) if dbc else None, signals=str(signals),
                                 prm=prm, val_share=val_share, root=root)
-        bar = tqdm(total=len(logs), desc="decode", unit="log", disable=not progress)
-        if workers > 1 and len(logs) > 1:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                results = []
-                for r in pool.map(job, logs, [stems[p] for p in logs],
-                                  chunksize=max(1, len(logs) // (4 * workers))):
-                    results.append(r)
-                    bar.update()
+        if ray:
+            from pipeline.fanout import Failed, fan_out
+
+            done = fan_out(job, [(log, stems[log]) for log in logs], ray, desc="decode", progress=progress)
+            results = [_failed(r.item[0], r.error, root) if isinstance(r, Failed) else r for r in done]
         else:
-            results = []
-            for log in logs:
-                results.append(job(log, stems[log]))
-                bar.update()
-        bar.close()
+            results = _decode_here(job, logs, stems, workers, progress)
         rows = [row for rs, _ in results for row in rs]
         reports = [rep for _, rep in results]
         manifest = write_manifest(tmp / MANIFEST, rows)

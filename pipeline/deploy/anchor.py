@@ -27,7 +27,8 @@ permission, not a signature; signing the manifest would be the next step). (c) c
 anywhere those windows reach), not an export crafted to differ only on inputs random windows miss. A bundle without
 weights and without a registered record (written outside ``pull``) has neither (b) nor (c): it runs only with
 ``--unverified``. ``control`` on a car without the project's registry
-(``mlflow.db`` in the working folder or ``REINVBC_HOME``) needs ``--unverified``. Versions registered before the
+(``mlflow.db`` in the working folder or ``REINVBC_HOME``, or the team's server in ``MLFLOW_TRACKING_URI``) needs
+``--unverified``. Versions registered before the
 hashes were recorded carry no tags: register them again, or pull them with ``--unverified``.
 """
 
@@ -97,10 +98,10 @@ def trace(folder: str | Path, manifest: dict) -> str:
             raise UntracedError(f"{path}: 'registered' {key} differs from the SHA-256 of {WEIGHTS_DIR}/{name}")
     from pipeline import tracking
 
-    db = tracking.project_root() / "mlflow.db"
-    if not db.is_file():
+    db = tracking.store_label()
+    if tracking.store_missing():
         raise UntracedError(f"{folder}: no registry at {db} to trace {model} version {number} to (run in the "
-                            f"project's folder, or set REINVBC_HOME)")
+                            f"project's folder, set REINVBC_HOME, or MLFLOW_TRACKING_URI to the team's server)")
     tracking.configure()
     import mlflow
 

@@ -46,10 +46,9 @@ def pull(out: str | Path, alias: str | None = "champion", version: int | None = 
     """Fetch the registered policy (one that did not pass promotion only with ``force``, then with a warning),
     check its weights against the registry's hashes (``unverified``: warn instead of refusing), export and verify
     it, write the bundle to ``out``; returns the manifest."""
-    db = tracking.project_root() / "mlflow.db"
-    if not db.is_file():
-        raise FileNotFoundError(f"no registry at {db}: run in the project's folder (where `dvc repro` ran), or set "
-                                "REINVBC_HOME to it")
+    if tracking.store_missing():
+        raise FileNotFoundError(f"no registry at {tracking.store_label()}: run in the project's folder (where `dvc "
+                                "repro` ran), set REINVBC_HOME to it, or MLFLOW_TRACKING_URI to the team's server")
     tracking.configure()
     mv = resolve(REGISTERED_MODEL, alias, version)
     unpromoted = check_promoted(mv, force)

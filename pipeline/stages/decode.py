@@ -8,6 +8,7 @@ input the training runs link to).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from pipeline import recovery
@@ -15,17 +16,20 @@ from pipeline.canbus.build import BuildResult, build_dataset
 from pipeline.canbus.corpus import find_logs
 from pipeline.config import DecodeConfig
 from pipeline.dataset import MANIFEST
+from pipeline.fanout import ENV as RAY_ENV
 from pipeline.fileio import check_apart, write_json
 
 
 @recovery.claims("out", "metrics_path")
 def run(inputs: list[str | Path], cfg: DecodeConfig, out: str | Path, metrics_path: str | Path | None = None,
-        track: bool = True, params_logged: dict | None = None, force: bool = False) -> BuildResult:
+        track: bool = True, params_logged: dict | None = None, force: bool = False,
+        ray: str | None = None) -> BuildResult:
     """Decode every log under ``inputs`` into ``out``; returns the build result. ``out`` may not be, hold or lie
     inside an input; an existing ``out`` that is not a decoded dataset is replaced only with ``force``.
 
     ``cfg.extra_campaigns`` adds campaign folders beside the first input (``data/raw/<name>``: the iteration
-    loop's evaluation campaigns). Log paths in the manifest are relative to the folders' common parent."""
+    loop's evaluation campaigns). Log paths in the manifest are relative to the folders' common parent. ``ray``
+    (default: ``$REINVBC_RAY_ADDRESS``): a Ray cluster to fan the logs out on (:mod:`pipeline.fanout`)."""
     inputs = [Path(i) for i in inputs]
     for name in cfg.extra_campaigns:
         folder = inputs[0].parent / name
@@ -41,7 +45,8 @@ def run(inputs: list[str | Path], cfg: DecodeConfig, out: str | Path, metrics_pa
     parents = {i.parent for i in inputs}
     root = parents.pop() if len(parents) == 1 and all(i.is_dir() for i in inputs) else None
     result = build_dataset(logs, out, cfg.signals, cfg.dbc, cfg.params, workers=cfg.workers,
-                           val_share=cfg.val_share, strict=cfg.strict, root=root, force=force)
+                           val_share=cfg.val_share, strict=cfg.strict, root=root, force=force,
+                           ray=ray or os.environ.get(RAY_ENV) or None)
     counts = result.counts()
     if metrics_path:
         write_json(metrics_path, counts)

@@ -10,19 +10,19 @@ from the same starts) — and ``metrics/policy.json`` (the headline figures, :fu
 One MLflow run (``train_policy seeds 3,4 → v<N> [<profile> <params digest>]``, with a description; inputs: the
 dataset and the dynamics model it trains in) with a nested run per seed (``train_policy seed 3 [...]``: the
 training curves ``sac/``, ``episode/`` every few hundred updates, the checks ``car/``, ``model/`` every check
-window), the selected policy as an MLflow pyfunc model registered as a new version of ``reinvbc-policy`` — unless
-a version with the same files exists (tags ``weights_sha256``, ``config_sha256``): then the stage names that one —
-and the headline figures on that model. The outputs hold no run id or version: the dynamics model is named by its
-weights' hash (``dynamics_sha256``), and ``evaluate`` finds the registered version by the policy's (the same inputs
-and seeds give the same files; nothing downstream reruns). Progress lines on stderr name the phases without a
-progress bar.
+window; one after the other, or as Ray tasks on a cluster: ``--ray`` / ``REINVBC_RAY_ADDRESS``,
+:mod:`pipeline.policy.seeds`), the selected policy as an MLflow pyfunc model registered as a new version of
+``reinvbc-policy`` — unless a version with the same files exists (tags ``weights_sha256``, ``config_sha256``):
+then the stage names that one — and the headline figures on that model. The outputs hold no run id or version:
+the dynamics model is named by its weights' hash (``dynamics_sha256``), and ``evaluate`` finds the registered
+version by the policy's (the same inputs and seeds give the same files; nothing downstream reruns). Progress
+lines on stderr name the phases without a progress bar.
 """
 
 from __future__ import annotations
 
 import csv
-import dataclasses
-import math
+import os
 from pathlib import Path
 
 import mlflow
@@ -35,36 +35,34 @@ from pipeline.dataset import dataset_digest, read_manifest
 from pipeline.dynamics import checkpoint as dyn_checkpoint
 from pipeline.dynamics.data import load_split
 from pipeline.dynamics.env import ModelEnv, controller_act
+from pipeline.fanout import ENV as RAY_ENV
 from pipeline.fileio import atomic_dir, check_apart, write_json
 from pipeline.policy import checkpoint
 from pipeline.policy.act import Policy, rollout_act
-from pipeline.policy.check import SimCheck, bar_score, target
+from pipeline.policy.check import SimCheck, target
 from pipeline.policy.curves import CURVE_KEYS, plot_curves
 from pipeline.policy.model_check import model_returns
-from pipeline.policy.train import curve_every, train_policy
+from pipeline.policy.seeds import BY, BestTracker, SeedJob, Setting, forwarded_env, train_seed
+from pipeline.policy.train import curve_every
 from pipeline.sim.controllers import make_controller
 from pipeline.stages import headlines
-from pipeline.stages.descriptions import policy_note, seed_note
+from pipeline.stages.descriptions import policy_note
 from pipeline.stages.progress import say
 from pipeline.stages.registry import REGISTERED_MODEL, dynamics_source, log_and_register, registered, version_model
 
 __all__ = ["REGISTERED_MODEL", "BestTracker", "checks_table", "log_and_register", "registered", "run"]
 STAGE = "train_policy"
-CHECKS = ("sim.", "model.")  #: a check window's keys from ``evaluate`` (the rest of its record: the curves')
 BASELINES = ("rule", "no_control", "abs")
 MODEL_CHECK_EPISODES = 256  #: model episodes per controller in the model-vs-simulator ranking
-#: fixed model start windows on which every window's deterministic policy is scored (``model.*`` in the curves):
-#: the "best by model return" criterion
-MODEL_WINDOW_EPISODES = 128
-#: ``policy.output`` -> the folder of the other kept policy: best simulator check score, best by the ABS bar on
-#: the check (``check.bar_score``), best model return from the fixed starts
-BY = {"sim": "sim_check", "bar": "abs_bar", "model": "model_return"}
 
 
 @recovery.claims("out", "metrics_path")
 def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/decoded",
         dynamics: str | Path = "data/dynamics", out: str | Path = "data/policy",
-        metrics_path: str | Path = "metrics/policy.json") -> dict:
+        metrics_path: str | Path = "metrics/policy.json", ray: str | None = None) -> dict:
+    """Train ``policy.seeds`` in the dynamics model, select, check, register; returns the stage's results.
+    ``ray`` (default: ``$REINVBC_RAY_ADDRESS``): train the seeds on that Ray cluster, one task each."""
+    ray = ray or os.environ.get(RAY_ENV) or None
     params = load_params(params_path)
     check_apart(metrics_path, [params_path, decoded, dynamics, out], "the metrics file")
     cfg = policy_config(params)
@@ -74,7 +72,6 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     model = dyn_checkpoint.load(dynamics, device)
     train_eps = load_split(decoded, "train")
     digest = dataset_digest(read_manifest(decoded))
-    norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
     check = SimCheck.of(cfg)
     say(STAGE, f"{len(train_eps)} training episodes; checking {', '.join(BASELINES)} on the simulated car at "
                f"{cfg.check_speed_kmh:g} km/h (the references of every check window)")
@@ -82,21 +79,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     provenance = {"dataset_digest": digest, "dynamics_sha256": file_sha256(Path(dynamics) / dyn_checkpoint.WEIGHTS)}
     dyn_run, dyn_model = dynamics_source(dynamics, provenance["dynamics_sha256"])
     links = {**provenance, "dynamics_run_id": dyn_run}  # the version's tags (``reinvbc pull``'s provenance)
-    # the same starts for every window and seed; an env of its own, so that scoring leaves training's draws alone
-    window_env = ModelEnv(model, train_eps, model.cfg.h, MODEL_WINDOW_EPISODES, cfg.train.h_max, seed=0,
-                          device=device, braking_starts=True)
-
-    def with_bar(rec: dict[str, float]) -> dict[str, float]:
-        """A check's record with its ABS bar score against ``abs``'s check (``sim.bar``)."""
-        return rec | {"sim.bar": bar_score(rec, baselines["abs"])}
-
-    def evaluate(policy: Policy) -> dict[str, float]:
-        """A window's checks of the current policy, deterministic: the simulated car, and the model from fixed
-        starts (the training episodes' ``return`` mixes the exploring policies of several windows)."""
-        return with_bar(check.policy(policy)) | model_returns(window_env, rollout_act(policy), cfg.steering_ratio,
-                                                              cfg.wheelbase_m)
-
-    section, every, seeds = params.get("policy", {}), curve_every(cfg.train), ",".join(map(str, cfg.seeds))
+    section, seeds = params.get("policy", {}), ",".join(map(str, cfg.seeds))
     name = run_names.run_name(STAGE, f"seeds {seeds}", params_path, section)  # a seed's own run: "seed 3"
     profile = run_names.profile_tag(params_path)
     tags = {**provenance, "device": device, **profile}
@@ -104,29 +87,12 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
             atomic_dir(out, marker=checkpoint.WEIGHTS) as tmp:
         dataset = tracking.log_dataset(decoded, context="training")
         tracking.link_model(dyn_model)
-        rows, best = [], {}
-        for n, seed in enumerate(cfg.seeds, 1):
-            say(STAGE, f"seed {seed} ({n} of {len(cfg.seeds)}): {cfg.train.iterations} iterations, curve points "
-                       f"every {every}, checks every {cfg.train.eval_every}")
-            with tracking.nested_run(run_names.run_name(STAGE, f"seed {seed}", params_path, section), parent,
-                                     {"stage": STAGE, "seed": str(seed), **provenance, **profile},
-                                     description=seed_note(cfg, seed, every, out)):
-                env = ModelEnv(model, train_eps, model.cfg.h, cfg.train.envs, cfg.train.h_max, sample=cfg.model_sample,
-                               seed=seed, device=device, braking_starts=True)
-                tracker = BestTracker()
-
-                def log(iteration: int, rec: dict[str, float], policy: Policy, tracker=tracker) -> None:
-                    tracking.log_metrics({k: v for k, v in rec.items() if k.startswith(CHECKS)}, step=iteration)
-                    tracker.update(iteration, rec, policy)
-
-                def curve(iteration: int, point: dict[str, float]) -> None:
-                    tracking.log_metrics(point, step=iteration)
-
-                _, records = train_policy(env, norm, cfg.steering_ratio, cfg.wheelbase_m,
-                                          dataclasses.replace(cfg.train, seed=seed), cfg.sac,
-                                          evaluate=evaluate, log=log, recorded=train_eps, curve=curve)
-                rows += [{"seed": seed, **r} for r in records]
-                best[seed] = tracker
+        job = SeedJob(str(params_path), str(decoded), str(dynamics), str(out), parent.info.run_id,
+                      parent.info.experiment_id, baselines, {"stage": STAGE, **provenance, **profile}, device)
+        setting = Setting.load(job, model, train_eps, check)
+        trained = _train_seeds(job, setting, ray)
+        rows = [row for seed_rows, _ in trained.values() for row in seed_rows]
+        best = {seed: tracker for seed, (_, tracker) in trained.items()}
         chosen_seed = min(best, key=lambda s: best[s].score(cfg.output))
         chosen = best[chosen_seed]
         other = "sim" if cfg.output == "model" else "model"
@@ -142,7 +108,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
         _write_rows(tmp / "learning_curves.csv", rows)
         plot_curves(rows, tmp / "learning_curves.png", baselines)
         final = checkpoint.load(tmp)
-        scores = {name: with_bar(rec) for name, rec in {**baselines, "policy": check.policy(final)}.items()}
+        scores = {name: setting.with_bar(rec) for name, rec in {**baselines, "policy": check.policy(final)}.items()}
         scores["policy"] |= target(scores)
         env = ModelEnv(model, train_eps, model.cfg.h, MODEL_CHECK_EPISODES, cfg.train.h_max, seed=0, device=device,
                        braking_starts=True)
@@ -173,33 +139,28 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     return result
 
 
-class BestTracker:
-    """Keeps the best actor by simulator score and by the ABS bar on the check (lower), and by model return from
-    the fixed starts (higher), while a seed trains."""
+def _train_seeds(job: SeedJob, setting: Setting, ray: str | None) -> dict[int, tuple[list[dict], BestTracker]]:
+    """Every seed of ``policy.seeds``: here one after the other, or on the Ray cluster at ``ray`` as one task each
+    (each task loads the inputs itself and logs its run where the stage logs); a seed that fails fails the stage."""
+    cfg = setting.cfg
+    every = curve_every(cfg.train)
+    if not ray:
+        out = {}
+        for n, seed in enumerate(cfg.seeds, 1):
+            say(STAGE, f"seed {seed} ({n} of {len(cfg.seeds)}): {cfg.train.iterations} iterations, curve points "
+                       f"every {every}, checks every {cfg.train.eval_every}")
+            out[seed] = train_seed(job, seed, setting)
+        return out
+    from pipeline.fanout import Failed, fan_out
 
-    def __init__(self) -> None:
-        self.best: dict[str, tuple[float, dict, Policy | None]] = {k: (math.inf, {}, None) for k in BY}
-
-    def update(self, iteration: int, rec: dict[str, float], policy: Policy) -> None:
-        """Take a window's record; keep a frozen copy of ``policy`` when it is the best by either criterion."""
-        keys = {"sim": rec["sim.score"], "bar": rec["sim.bar"], "model": -rec["model.total"]}
-        for which, score in keys.items():
-            if score < self.best[which][0]:
-                summary = {"iteration": iteration, "model_return": rec["model.total"], "sim_score": rec["sim.score"],
-                           "sim_bar": rec["sim.bar"]}
-                self.best[which] = (score, summary, policy.frozen())
-
-    def score(self, which: str) -> float:
-        return self.best[which][0]
-
-    def policy(self, which: str) -> Policy:
-        pol = self.best[which][2]
-        if pol is None:
-            raise RuntimeError(f"no policy was ever checked ({which}); is policy.eval_every > iterations?")
-        return pol
-
-    def summary(self, which: str) -> dict:
-        return self.best[which][1]
+    say(STAGE, f"seeds {', '.join(map(str, cfg.seeds))} on the Ray cluster at {ray}, one task each: "
+               f"{cfg.train.iterations} iterations, curve points every {every}, checks every {cfg.train.eval_every}")
+    done = fan_out(train_seed, [(job, seed) for seed in cfg.seeds], ray, desc="seeds", env=forwarded_env(),
+                   num_cpus=cfg.threads)
+    failed = [f"seed {r.item[1]}: {r.error}" for r in done if isinstance(r, Failed)]
+    if failed:
+        raise RuntimeError("train_policy on Ray: " + "; ".join(failed))
+    return dict(zip(cfg.seeds, done, strict=True))
 
 
 def _actors(policy: Policy) -> dict:

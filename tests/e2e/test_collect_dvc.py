@@ -6,21 +6,15 @@ import os
 import signal
 import sqlite3
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from tests.conftest import copy_project
+from tests.conftest import run_ok as _sh
+from tests.conftest import tiny_project
 
 pytestmark = pytest.mark.slow
-
-
-def _sh(cmd, cwd, env):
-    res = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, f"{cmd} failed:\n{res.stdout}\n{res.stderr}"
-    return res.stdout + res.stderr
 
 
 def yaml_params(dst: Path) -> dict:
@@ -39,16 +33,7 @@ def _tree(root: Path) -> dict[str, bytes | None]:
 def project(tmp_path_factory):
     """A git repository holding a copy of this project's files, on the tiny profile."""
     dst = tmp_path_factory.mktemp("e2e") / "proj"
-    copy_project(dst)
-    bindir = str(Path(sys.executable).parent)
-    env = {**os.environ, "PATH": bindir + os.pathsep + os.environ["PATH"], "PYTHONPATH": str(dst),
-           "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
-    env.pop("REINVBC_HOME", None)
-    _sh(["git", "init", "-q"], dst, env)
-    _sh(["reinvbc", "params", "--profile", "tiny", "--write", "params.yaml"], dst, env)
-    _sh(["git", "add", "-A"], dst, env)
-    _sh(["git", "commit", "-qm", "tiny"], dst, env)
-    return dst, env
+    return dst, tiny_project(dst)
 
 
 def test_dvc_repro_collect_writes_logs_metrics_and_an_mlflow_run(project):
