@@ -30,28 +30,20 @@ class TrackingUriError(ValueError):
     """``MLFLOW_TRACKING_URI`` names no tracking server or database."""
 
 
-_OWN: set[str] = set()  #: values this process wrote itself (``mlflow.set_tracking_uri`` exports the URI it is given)
-
-
-def own(uri: str) -> None:
-    """Note that this process set ``MLFLOW_TRACKING_URI`` to ``uri`` (its embedded store): not a user's switch."""
-    _OWN.add(uri)
-
-
 def embedded_uri(root: Path) -> str:
     """The embedded store's URI in project folder ``root``."""
     return f"sqlite:///{Path(root) / 'mlflow.db'}"
 
 
 def shared_uri(env: Mapping[str, str] | None = None, root: Path | None = None) -> str | None:
-    """The team's tracking URI from ``MLFLOW_TRACKING_URI``, or None for the embedded store: unset, empty, a value
-    this process set (:func:`own`), or the embedded store of ``root`` itself (inherited from a parent stage).
+    """The team's tracking URI from ``MLFLOW_TRACKING_URI``, or None for the embedded store: unset, empty, or the
+    embedded store of ``root`` itself (set by hand, or by an older MLflow caller).
 
     Raises :class:`TrackingUriError` for a value that is neither a server address nor a database URI; another
     ``sqlite:`` or ``file:`` store is refused too, since the embedded store is the default and lives in the
     project folder."""
     value = (os.environ if env is None else env).get(ENV, "").strip()
-    if not value or value in _OWN or (root is not None and value == embedded_uri(root)):
+    if not value or (root is not None and value == embedded_uri(root)):
         return None
     parts = urlsplit(value)
     scheme = parts.scheme.lower()

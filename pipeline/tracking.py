@@ -60,14 +60,25 @@ def configure_experiment(name: str, root: str | Path | None = None) -> str:
     """:func:`configure` for experiment ``name`` (the search's trials have their own, ``reinvbc-search``)."""
     shared = None if root else backend.shared_uri(root=project_root())
     if shared:
-        mlflow.set_tracking_uri(shared)
+        _use(shared)
         return _experiment(None, name)
     root = Path(root).resolve() if root else project_root()
     relocate(root)
     (root / "mlruns").mkdir(parents=True, exist_ok=True)
-    backend.own(backend.embedded_uri(root))
-    mlflow.set_tracking_uri(backend.embedded_uri(root))
+    _use(backend.embedded_uri(root))
     return _experiment((root / "mlruns").as_uri(), name)
+
+
+def _use(uri: str) -> None:
+    """``mlflow.set_tracking_uri(uri)`` without exporting it. MLflow also writes it into ``MLFLOW_TRACKING_URI`` for
+    child processes, which would make this process's store the switch of every command it starts (a test's temp
+    store, a server); each finds its own, so the variable stays as the user set it."""
+    before = os.environ.get(backend.ENV)
+    mlflow.set_tracking_uri(uri)
+    if before is None:
+        os.environ.pop(backend.ENV, None)
+    else:
+        os.environ[backend.ENV] = before
 
 
 def _experiment(artifact_location: str | None, name: str = EXPERIMENT) -> str:

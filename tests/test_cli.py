@@ -78,7 +78,7 @@ def test_train_policy_prints_the_verdict_and_json_on_request(monkeypatch, capsys
     from pipeline.stages import train_policy
     from tests.policy.test_verdict import result
 
-    monkeypatch.setattr(train_policy, "run", lambda *a: result())
+    monkeypatch.setattr(train_policy, "run", lambda *a, **k: result())
     assert main(["train-policy", "--out", "o", "--metrics", "m.json"]) == 0
     out = capsys.readouterr().out
     assert len(out.splitlines()) <= 10 and "policy/abs" in out and "o/checks.md" in out and "m.json" in out

@@ -35,14 +35,15 @@ def test_anything_else_is_refused_naming_the_value(value, says):
     assert repr(value) in str(err.value) and "\n" not in str(err.value)
 
 
-def test_the_embedded_store_written_by_mlflow_or_inherited_from_a_stage_is_not_a_switch(mlflow_home):
+def test_configure_exports_nothing_so_a_command_it_starts_finds_its_own_store(mlflow_home, monkeypatch):
     import os
 
-    tracking.configure()  # mlflow.set_tracking_uri exports the URI it is given
-    assert os.environ[backend.ENV] == backend.embedded_uri(mlflow_home)
-    assert backend.shared_uri() is None and tracking.configure()  # a second stage in the same process
-    child = {backend.ENV: backend.embedded_uri(mlflow_home)}  # what a stage's child process inherits
-    assert backend.shared_uri(child, root=mlflow_home) is None
+    tracking.configure()  # mlflow.set_tracking_uri alone would export the URI it is given
+    assert backend.ENV not in os.environ and tracking.configure()  # a second stage in the same process
+    monkeypatch.setenv(backend.ENV, "http://127.0.0.1:9")
+    tracking.configure(mlflow_home)  # an explicit folder: its own store, and the user's switch stays as it was
+    assert os.environ[backend.ENV] == "http://127.0.0.1:9"
+    assert backend.shared_uri({backend.ENV: backend.embedded_uri(mlflow_home)}, root=mlflow_home) is None
     with pytest.raises(backend.TrackingUriError):  # another folder's store is not ours
         backend.shared_uri({backend.ENV: backend.embedded_uri(mlflow_home / "elsewhere")}, root=mlflow_home)
 
