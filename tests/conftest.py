@@ -58,6 +58,16 @@ def tiny_project(dst: Path) -> dict[str, str]:
     return env
 
 
+@pytest.fixture(autouse=True)
+def _no_tracking_switch():
+    """Every test starts without ``MLFLOW_TRACKING_URI``, and what a test put there goes with it:
+    ``mlflow.set_tracking_uri`` (called by tests that read a store) exports the URI it is given, which would make
+    that store the switch of every command a later test starts (``pipeline/backend.py``)."""
+    os.environ.pop("MLFLOW_TRACKING_URI", None)
+    yield
+    os.environ.pop("MLFLOW_TRACKING_URI", None)
+
+
 @pytest.fixture
 def fixtures_dir() -> Path:
     """``../shared/fixtures`` (real logs and DBCs of other projects); skip when this checkout has none."""
