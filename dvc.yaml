@@ -56,6 +56,9 @@ stages:
     deps:
       - pipeline/dynamics
       - pipeline/stages/train_dynamics.py
+      - pipeline/stages/headlines.py
+      - pipeline/sim/controllers   # the closed-loop check brakes with rule and abs
+      - pipeline/metrics.py        # its lock-up verdicts
       - data/decoded
     params:
       - dynamics

@@ -45,9 +45,9 @@ dynamics:
   fc: [128, 128]               # head layers (paper: FC(128, 128))
   dropout: 0.1
   latent: 0                    # per-episode latent (surface unknown at onset); 0 = the paper's model (bench/RESULTS.md)
-  graph: gru                   # gru = the paper's four GRU modules; physics = hydraulics, wheels, speed, yaw as equations (bench/RESULTS.md)
+  graph: physics               # physics = hydraulics, wheels, speed, yaw as equations; gru = the paper's four GRU modules (bench/RESULTS.md)
   substeps: 5                  # physics graph only: sub-steps of its equations per 20 ms step
-  sensor_lag: false            # physics graph only: speed sensors read late, the roll-out carries the car's speeds (bench/RESULTS.md)
+  sensor_lag: true             # physics graph only: speed sensors read late, the roll-out carries the car's speeds (bench/RESULTS.md)
   worlds: run                  # physics graph only: run = a free friction level per run; surface = one world and tyre shape per recorded surface
   world_spread: 0.1            # surface worlds only: a run's friction level within exp(+-0.1) of its surface's
   kl_weight: 30.0              # latent only: weight of its KL term (1 = the ELBO)
@@ -59,6 +59,9 @@ dynamics:
   grad_clip: 1.0
   eval_every: 3                # epochs between validation roll-outs (best model kept)
   patience: 4
+  select: closed_loop          # the model kept: open_loop = best validation roll-out (paper); closed_loop = best
+                               #   closed loop from the onset against the recorded rule/abs runs, within
+  select_tolerance: 0.1        #   this share of the best roll-out error (bench/RESULTS.md)
   seed: 11
   baselines: true              # also train the MLP ensemble and the one-step GRU, and compare
   ensemble_members: 7

@@ -9,12 +9,16 @@ Usage: ``python bench/physics_fit.py OUT [--epochs 30] [--seed 11] [--sensor-lag
 from __future__ import annotations
 
 import argparse
+import copy
+import dataclasses
+import math
 import time
 
 import torch
 
 from pipeline.dataset import read_manifest
 from pipeline.dynamics import checkpoint
+from pipeline.dynamics.closed_loop import by_controller, loop_error
 from pipeline.dynamics.data import Normaliser, load_split
 from pipeline.dynamics.graph import PHYSICS_GRAPH
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
@@ -32,6 +36,8 @@ def main() -> None:
                     help="one free world per run, or one world and tyre shape per surface (dynamics.worlds)")
     ap.add_argument("--decoded", default="data/decoded")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--select", choices=("open_loop", "closed_loop"), default="open_loop",
+                    help="the kept model: best open loop, or best closed-loop check within 10 %% of it")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     tr, va = load_split(a.decoded, "train"), load_split(a.decoded, "val")
@@ -42,13 +48,32 @@ def main() -> None:
                       world_mode=a.worlds)
     p = TrainParams(epochs=a.epochs, batch=128, lr=1e-3, m=64, curriculum=0.4, grad_clip=1.0, eval_every=3,
                     patience=4, seed=a.seed)
+    p = dataclasses.replace(p, select=a.select)
+    manifest = read_manifest(a.decoded)
+    open_best = {"score": math.inf, "state": None}
+
+    def validate(m) -> float:
+        score = metrics(rollout(m, va, 20), va, 20, norm.obs_std)["normalised_rmse@full"]
+        if score < open_best["score"]:
+            open_best.update(score=score, state=copy.deepcopy(m.state_dict()))
+        return score
+
+    def check(m) -> float:
+        res = by_controller(m, va, manifest, 20, draws=4, seed=a.seed)
+        print("  closed loop:", {k: round(v, 3) for k, v in res.items() if k.endswith("distance_ratio")}, flush=True)
+        return loop_error(res)
+
     torch.manual_seed(a.seed)
     t0 = time.time()
-    model, _ = train(DynamicsModel(cfg, norm.state()), tr, p,
-                     lambda m: metrics(rollout(m, va, 20), va, 20, norm.obs_std)["normalised_rmse@full"],
-                     lambda e, r: print(e, {k: round(v, 4) for k, v in r.items()}, flush=True), progress=False)
+    model, _ = train(DynamicsModel(cfg, norm.state()), tr, p, validate,
+                     lambda e, r: print(e, {k: round(v, 4) for k, v in r.items()}, flush=True), progress=False,
+                     check=check)
     print(f"trained in {time.time() - t0:.0f} s")
     checkpoint.save(model, a.out)
+    if a.select == "closed_loop" and open_best["state"] is not None:
+        other = copy.deepcopy(model)
+        other.load_state_dict(open_best["state"])
+        checkpoint.save(other, f"{a.out}/open_loop")
     ph = model.physics
     with torch.no_grad():
         lag_v, lag_w = (20.0 * ph.lags()).tolist()

@@ -18,8 +18,10 @@ What each stage logs (groups; curves are logged with a step, results once):
 ============== ========================================================================================
 collect        ``campaign/`` counts; ``<controller>/<surface>/`` means of the campaign's runs
 decode         ``quality/`` counts of the build (per-log counts: the ``quality/quality.json`` artefact)
-train_dynamics curves ``train/<model>/`` (nll, horizon m), ``valid/<model>/rollout_error`` per epoch;
-               results ``<model>/`` (full-horizon errors), ``causal_gru/closed_loop/<surface>/``
+train_dynamics curves ``train/<model>/`` (nll, horizon m), ``valid/<model>/rollout_error`` (and
+               ``closed_loop_error`` with ``select: closed_loop``) per validation; results ``<model>/``
+               (full-horizon errors), ``causal_gru/closed_loop/<surface>/``,
+               ``causal_gru/closed_loop_check/<controller>/<surface>/`` and ``causal_gru/closed_loop_check/error``
 train_policy   per seed (nested run), curves: ``sac/`` (losses, alpha, entropy, q) and ``episode/`` (training
                episodes in the model) every few hundred updates; ``car/`` (the check on the simulated car) and
                ``model/`` (deterministic return from fixed starts) every check window. Parent run, results:

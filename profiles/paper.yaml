@@ -2,7 +2,8 @@
 collect:
   campaign: paper36
 dynamics:
-  graph: gru            # the paper's four GRU modules (pinned: the default may move to the physics graph)
+  graph: gru            # the paper's four GRU modules (pinned: the default is the physics graph)
+  select: open_loop     # the best validation roll-out is kept (the default: the best closed loop within 10 % of it)
   epochs: 1000
   lr: 0.0001
   m: 500

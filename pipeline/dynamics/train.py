@@ -7,7 +7,10 @@ masked). A model with a per-episode latent (``ModelConfig.latent``) draws ``z`` 
 whole segment and adds ``kl_weight`` times the KL divergence to its prior given the window, per predicted
 number (the ELBO's scale at ``kl_weight = 1``; larger values let ``z`` carry only what pays most, the surface).
 The horizon grows linearly from 1 to ``m`` over the first ``curriculum`` share of the epochs. Adam,
-gradient-norm clipping, and the best model by validation roll-out error is kept (early stopping).
+gradient-norm clipping, and the best model by validation roll-out error is kept (early stopping). With
+``select: closed_loop`` each validation also runs a closed-loop check (lower is better; ``closed_loop.py``) and the
+kept model is the one with the best check among the validations whose roll-out error is within
+``select_tolerance`` of the best (:func:`pick`): the open loop may not get worse by more than that.
 """
 
 from __future__ import annotations
@@ -40,6 +43,9 @@ class TrainParams:
     seed: int = param(0, ge=0)
     kl_weight: float = param(1.0, ge=0.0)  #: weight of the latent's KL term (models with ``latent > 0`` only)
     physics_lr: float = param(1e-2, gt=0.0)  #: Adam step of a physics graph's gains and worlds (log-scale parameters)
+    #: the model kept: best open-loop roll-out error, or best closed-loop check within ``select_tolerance`` of it
+    select: str = param("open_loop", choices=("open_loop", "closed_loop"))
+    select_tolerance: float = param(0.1, ge=0.0)  #: share the kept model's roll-out error may exceed the best's
 
 
 def horizon(epoch: int, p: TrainParams) -> int:
@@ -80,11 +86,31 @@ def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid
     return (total + kl_weight * kl / len(DYNAMIC_CHANNELS)) / count.clamp_min(1.0)
 
 
+def pick(scores: list[float], checks: list[float], tolerance: float) -> int | None:
+    """The validation kept: the best (lowest) ``checks`` entry among those whose ``scores`` entry is within
+    ``tolerance`` (a share) of the best score, the better score then the earlier on a tie; with no finite check,
+    the best score. Non-finite figures (a diverged model) count as the worst; ``None`` when no score is finite."""
+    def finite(x: float) -> float:
+        return x if math.isfinite(x) else math.inf
+
+    scores, checks = [finite(x) for x in scores], [finite(x) for x in checks]
+    if not scores or math.isinf(min(scores)):
+        return None
+    if all(math.isinf(c) for c in checks):
+        return min(range(len(scores)), key=lambda i: (scores[i], i))
+    bound = min(scores) * (1.0 + tolerance)
+    ok = [i for i, x in enumerate(scores) if x <= bound]
+    return min(ok, key=lambda i: (checks[i], scores[i], i))
+
+
 def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
           validate: Callable[[DynamicsModel], float] | None = None,
           log: Callable[[int, dict[str, float]], None] | None = None, device: str = "cpu",
-          progress: bool = True) -> tuple[DynamicsModel, list[dict[str, float]]]:
-    """Train ``model``; returns the best model (by ``validate``, lower is better) and the per-epoch history."""
+          progress: bool = True, check: Callable[[DynamicsModel], float] | None = None
+          ) -> tuple[DynamicsModel, list[dict[str, float]]]:
+    """Train ``model``; returns the kept model (by ``validate``, lower is better; with ``p.select ==
+    "closed_loop"`` and a ``check``, by :func:`pick` over both) and the per-epoch history (``val_rollout_error``
+    and, where finite, ``val_closed_loop_error`` at the validations, ``kept`` 1.0 on the kept one's epoch)."""
     from tqdm import tqdm
 
     gen = torch.Generator().manual_seed(p.seed)
@@ -96,7 +122,9 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
                             {"params": physics, "lr": p.physics_lr}], lr=p.lr)
     n_trans = int((train_eps.length - model.cfg.h).clamp_min(1).sum())
     per_epoch = max(1, math.ceil(n_trans / p.batch))
-    best, best_score, waited, history = copy.deepcopy(model.state_dict()), math.inf, 0, []
+    best, best_score, best_at, waited, history = copy.deepcopy(model.state_dict()), math.inf, None, 0, []
+    closed = p.select == "closed_loop" and check is not None and validate is not None
+    kept: list[tuple[int, float, float, dict]] = []  # (history index, score, check, state) per validation
     bar = tqdm(range(p.epochs), desc="dynamics", unit="epoch", disable=not progress)
     for epoch in bar:
         m = horizon(epoch, p)
@@ -117,8 +145,14 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
             with torch.no_grad():
                 score = validate(model)
             rec["val_rollout_error"] = score
+            if closed:
+                with torch.no_grad():
+                    error = check(model)
+                if math.isfinite(error):  # inf: nothing to check on (no run of a checked controller)
+                    rec["val_closed_loop_error"] = error
+                kept.append((len(history), score, error, copy.deepcopy(model.state_dict())))
             if score < best_score:
-                best, best_score, waited = copy.deepcopy(model.state_dict()), score, 0
+                best, best_score, best_at, waited = copy.deepcopy(model.state_dict()), score, len(history), 0
             else:
                 waited += 1
         history.append(rec)
@@ -127,6 +161,11 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
         bar.set_postfix(nll=f"{rec['train_nll']:.3f}", m=m, val=f"{best_score:.3f}")
         if validate is not None and waited >= p.patience:
             break
+    i = pick([k[1] for k in kept], [k[2] for k in kept], p.select_tolerance) if kept else None
+    if i is not None:
+        best, best_at = kept[i][3], kept[i][0]
+    if best_at is not None:
+        history[best_at]["kept"] = 1.0
     if validate is not None:
         model.load_state_dict(best)
     model.eval()

@@ -15,8 +15,11 @@ MAX_KEYS = 25
 #: train_dynamics: every model's normalised RMSE of the full validation roll-outs; causal_gru's speed errors
 DYNAMICS = "normalised_rmse@full"
 DYNAMICS_OURS = ("final_speed_error_kmh", "stop_time_error_s")
-#: causal_gru's closed loop from the brake onset, per surface: mean ax and its 10-90 % range over the draws, stops
-CLOSED_LOOP = ("ax_model", "ax_model_p10", "ax_model_p90", "ax_recorded", "stop_s_model", "stop_s_recorded")
+#: causal_gru's closed loop from the brake onset, per surface: the rule's mean ax in the model (its stop time, the
+#: recordings and the draws' 10-90 % range: ``validation.json``)
+CLOSED_LOOP = ("ax_model",)
+#: and against the recordings of each deterministic controller: distance ratio per controller and surface, the error
+CHECK = "closed_loop_check"
 #: train_policy: the selected policy's check on the car (``sim.``) and return in the model (``model.``)
 POLICY = ("sim.distance_high", "sim.distance_low", "sim.distance_split", "sim.deviation_max", "sim.lockup_share",
           "sim.score", "sim.bar", "sim.return", "model.total")
@@ -31,13 +34,16 @@ def _checked(out: dict[str, float]) -> dict[str, float]:
 
 def dynamics(results: Mapping[str, Mapping[str, float]]) -> dict[str, float]:
     """From ``validation.json`` (model -> metric): each model's normalised RMSE over the full roll-out,
-    ``causal_gru``'s final-speed and stop-time errors and its closed loop from the brake onset per surface (per
-    channel group and horizon: ``validation.json``)."""
+    ``causal_gru``'s final-speed and stop-time errors, its closed loop from the brake onset per surface, and its
+    closed-loop check against the recordings (distance ratio per controller and surface, the error that
+    ``dynamics.select: closed_loop`` picks by; per channel group and horizon: ``validation.json``)."""
     out = {f"{m}.{DYNAMICS}": r[DYNAMICS] for m, r in results.items() if DYNAMICS in r}
     ours = results.get("causal_gru", {})
     out |= {f"causal_gru.{k}": ours[k] for k in DYNAMICS_OURS if k in ours}
     out |= {f"causal_gru.{k}": v for k, v in ours.items()
             if k.startswith("closed_loop.") and k.rsplit(".", 1)[1] in CLOSED_LOOP}
+    out |= {f"causal_gru.{k}": v for k, v in ours.items()
+            if k.startswith(f"{CHECK}.") and (k.endswith(".distance_ratio") or k == f"{CHECK}.error")}
     return _checked(out)
 
 

@@ -28,7 +28,7 @@ from pipeline.config import dynamics_config, load_params
 from pipeline.dataset import dataset_digest, read_manifest
 from pipeline.dynamics import checkpoint
 from pipeline.dynamics.baselines import MLPEnsemble, train_ensemble
-from pipeline.dynamics.closed_loop import rule_by_surface
+from pipeline.dynamics.closed_loop import LOCK_WEIGHT, by_controller, loop_error, rule_by_surface
 from pipeline.dynamics.data import Normaliser, load_split
 from pipeline.dynamics.graph import GRAPHS, draw
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
@@ -43,8 +43,11 @@ MODELS = ("causal_gru", "paper_gru", "gru_one_step", "mlp_ensemble")
 LABELS = {"causal_gru": "causal_gru", "paper_gru": "paper_gru (paper's graph)", "gru_one_step": "gru_one_step",
           "mlp_ensemble": "mlp_ensemble"}
 CLOSED_LOOP_MODELS = ("causal_gru", "paper_gru")  #: the models whose closed loop from the onset is checked
+CHECK = headlines.CHECK  #: key prefix of the recorded controllers' closed loop (``closed_loop.by_controller``)
+DRAWS = 4  #: model roll-outs per recorded run in that check, for a model that draws worlds or latents
 #: an epoch record's key (``dynamics/train.py``) -> its curve's key, for model ``{m}``
-CURVES = {"train_nll": "train.{m}.nll", "horizon": "train.{m}.horizon", "val_rollout_error": "valid.{m}.rollout_error"}
+CURVES = {"train_nll": "train.{m}.nll", "horizon": "train.{m}.horizon", "val_rollout_error": "valid.{m}.rollout_error",
+          "val_closed_loop_error": "valid.{m}.closed_loop_error"}
 
 
 @recovery.claims("out", "metrics_path")
@@ -78,6 +81,18 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     def val_score(model) -> float:
         return metrics(replay(model), val_eps, cfg.h, norm.obs_std)["normalised_rmse@full"]
 
+    def loop_check(model) -> dict[str, float]:
+        """The validation runs of the recorded deterministic controllers braked again in the model, and the
+        error ``dynamics.select: closed_loop`` picks by (``closed_loop.py``)."""
+        mc = getattr(model, "cfg", None)
+        draws = DRAWS if getattr(mc, "physics", False) or getattr(mc, "latent", 0) else 1
+        res = by_controller(model, val_eps, manifest, cfg.h, draws=draws, seed=cfg.train.seed, device=device)
+        error = loop_error(res)
+        return res | ({"error": error} if np.isfinite(error) else {})
+
+    def check(model) -> float:
+        return loop_check(model).get("error", float("inf"))
+
     section = params.get("dynamics", {})
     name = run_names.run_name("train_dynamics", f"{cfg.graph} seed {cfg.train.seed}", params_path, section)
     tags = {"dataset_digest": digest, "device": device, **run_names.profile_tag(params_path)}
@@ -91,12 +106,12 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
 
         torch.manual_seed(cfg.train.seed)
         ours, history = train(DynamicsModel(mcfg, norm.state()), train_eps, cfg.train, val_score,
-                              log("causal_gru"), device)
+                              log("causal_gru"), device, check=check)
         models = {"causal_gru": ours}
         if cfg.baselines and physics:  # the paper's model beside ours, the same recipe and seed
             torch.manual_seed(cfg.train.seed)
             models["paper_gru"], _ = train(DynamicsModel(gru, norm.state()), train_eps, cfg.train, val_score,
-                                           log("paper_gru"), device)
+                                           log("paper_gru"), device, check=check)
         if cfg.baselines:
             one = dataclasses.replace(cfg.train, m=1)
             torch.manual_seed(cfg.train.seed)
@@ -119,6 +134,7 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
             if name in models:
                 loop = rule_by_surface(models[name], val_eps, manifest, cfg.h, device=device)
                 results[name] |= {f"closed_loop.{k}": v for k, v in loop.items()}
+                results[name] |= {f"{CHECK}.{k}": v for k, v in loop_check(models[name]).items()}
         checkpoint.save(ours, tmp, {"dataset_digest": digest, "val_episodes": val_eps.ids, "history": history})
         mlflow.set_tag(tracking.WEIGHTS_TAG, file_sha256(tmp / checkpoint.WEIGHTS))
         write_json(tmp / "validation.json", results)
@@ -159,7 +175,32 @@ def comparison_table(results: dict[str, dict[str, float]]) -> str:
         vals = " | ".join(f"{results[n][f'speed.rmse@{tag}']:.3g}" for n in names)
         horizon_rows.append(f"| speed RMSE, first {tag} steps | {vals} |")
     loops = {LABELS[n]: results[n] for n in CLOSED_LOOP_MODELS if n in results}
-    return "\n".join(out + horizon_rows) + "\n" + closed_loop_table(loops)
+    return "\n".join(out + horizon_rows) + "\n" + closed_loop_table(loops) + check_table(loops)
+
+
+def check_table(models: dict[str, dict[str, float]]) -> str:
+    """Markdown: the recorded deterministic controllers braked again inside each model from the onset
+    (``closed_loop.by_controller``): distance over the recording's and the lock-up verdicts, a row per controller,
+    surface and model; then each model's error (the figure ``dynamics.select: closed_loop`` picks by)."""
+    cells = [(k.split(".")[1], k.split(".")[2], name, res) for name, res in models.items() for k in res
+             if k.startswith(f"{CHECK}.") and k.endswith(".distance_ratio")]
+    if not cells:
+        return ""
+    out = ["", "Closed loop from the brake onset against the recordings (the validation runs of each recorded "
+           "deterministic controller, braked again by it inside the model; target: distance within 10 %, the same "
+           "lock-up verdict; * = the model has no world of that surface, left out of the error; with `dynamics."
+           "select: closed_loop` these runs also picked the model, so the figures flatter it):", "",
+           "| controller | surface | model | distance, model / recorded | lock-up, model (share) | recorded |",
+           "|---|---|---|---|---|---|"]
+    for ctl, s, name, res in sorted(cells):
+        k = f"{CHECK}.{ctl}.{s}"
+        star = "" if res.get(k + ".known_surface", 1.0) else " *"
+        out.append(f"| {ctl} | {s}{star} | {name} | {res[k + '.distance_ratio']:.3f} | "
+                   f"{res[k + '.lock_model']:.2f} | {res[k + '.lock_recorded']:.2f} |")
+    errors = " · ".join(f"{name} {res[f'{CHECK}.error']:.3f}" for name, res in models.items()
+                        if f"{CHECK}.error" in res)
+    return "\n".join(out) + (f"\n\nClosed-loop error (mean |ratio − 1| + {LOCK_WEIGHT:g} × lock-up "
+                             f"disagreement): {errors}\n")
 
 
 def closed_loop_table(models: dict[str, dict[str, float]]) -> str:

@@ -2,15 +2,17 @@
 
 import numpy as np
 import pytest
+import torch
 
 from pipeline.contract import OBS_CHANNELS
 from pipeline.dataset import read_manifest
-from pipeline.dynamics.closed_loop import closed_loop, recorded, rule_by_surface
+from pipeline.dynamics.closed_loop import by_controller, closed_loop, loop_error, recorded, rule_by_surface
 from pipeline.dynamics.data import EpisodeSet
 from pipeline.dynamics.env import onset_index
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.sim.controllers import make_controller
-from pipeline.stages.train_dynamics import closed_loop_table
+from pipeline.stages.train_dynamics import check_table, closed_loop_table
+from tests.replay import Replay
 
 I_V, I_AX, I_FB = (OBS_CHANNELS.index(c) for c in ("v", "ax", "f_brake"))
 
@@ -92,3 +94,57 @@ def test_rule_by_surface_checks_the_rule_runs_per_surface(dataset, episodes, mod
     assert "| split | theirs |" not in table
     assert f"{high['high.ax_model_p10']:.3g} … {high['high.ax_model_p90']:.3g}" in table
     assert closed_loop_table({}) == "" and closed_loop_table({"ours": {}}) == ""
+
+
+class Coast(Replay):
+    """A "model" in which the car keeps its speed whatever the valves do: it never stops."""
+
+    def predict(self, state, obs, u, driver_next, sample=False, generator=None):
+        return obs, obs, torch.zeros_like(obs)
+
+
+def _all(episodes) -> EpisodeSet:
+    """Both splits in one set, padded to the longer one's length."""
+    tr, va = episodes
+    t = max(tr.obs.shape[1], va.obs.shape[1])
+
+    def pad(x):
+        return torch.cat([x, x[:, -1:].expand(-1, t - x.shape[1], -1)], 1)
+
+    return EpisodeSet(tr.ids + va.ids, torch.cat([pad(tr.obs), pad(va.obs)]), torch.cat([pad(tr.u), pad(va.u)]),
+                      torch.cat([tr.length, va.length]))
+
+
+def test_the_check_against_the_recordings_is_exact_for_a_model_that_replays_them(dataset, episodes):
+    eps = _all(episodes)
+    man = read_manifest(dataset)
+    res = by_controller(Replay(eps.obs, 20), eps, man, 20, h_max=400)
+    # the rule runs (high, split) are checked, the random ones cannot be braked again
+    assert set(res) == {f"rule.{s}.{k}" for s in ("high", "split")
+                        for k in ("distance_ratio", "lock_model", "lock_recorded", "lock_disagreement",
+                                  "known_surface")}
+    for s in ("high", "split"):
+        assert res[f"rule.{s}.distance_ratio"] == pytest.approx(1.0, abs=1e-6)
+        assert res[f"rule.{s}.lock_model"] == res[f"rule.{s}.lock_recorded"]
+        assert res[f"rule.{s}.lock_disagreement"] == 0.0 and res[f"rule.{s}.known_surface"] == 1.0
+    assert loop_error(res) == pytest.approx(0.0, abs=1e-6)
+    coast = by_controller(Coast(eps.obs, 20), eps, man, 20, h_max=100)  # never stops: cut at 2 s of 40 km/h
+    assert all(coast[f"rule.{s}.distance_ratio"] > 1.5 for s in ("high", "split"))
+    assert loop_error(coast) > 0.5
+    assert all(coast[f"rule.{s}.lock_model"] == 0.0 for s in ("high", "split"))  # a coasting car locks nothing
+    assert coast["rule.high.lock_disagreement"] == coast["rule.high.lock_recorded"]
+    table = check_table({"m": {f"closed_loop_check.{k}": v for k, v in res.items()} | {"closed_loop_check.error": 0.0}})
+    assert "| rule | high | m | 1.000 |" in table and "m 0.000" in table
+
+
+def test_the_closed_loop_error_weighs_a_wrong_lock_up_verdict_as_a_distance_10_percent_off():
+    def cell(name, ratio, wrong, known=1.0):
+        return {f"{name}.distance_ratio": ratio, f"{name}.lock_disagreement": wrong, f"{name}.known_surface": known}
+
+    assert loop_error(cell("rule.high", 0.9, 0.0)) == pytest.approx(0.1)
+    assert loop_error(cell("rule.high", 0.9, 1.0)) == pytest.approx(0.2)
+    two = cell("rule.high", 0.9, 1.0) | cell("abs.low", 1.3, 0.5)
+    assert loop_error(two) == pytest.approx((0.1 + 0.3) / 2 + 0.1 * (1.0 + 0.5) / 2)
+    assert loop_error(two | cell("abs.split", 3.0, 1.0, known=0.0)) == pytest.approx(loop_error(two))  # no world
+    assert loop_error(cell("abs.split", 3.0, 1.0, known=0.0)) == float("inf")
+    assert loop_error({}) == float("inf") and loop_error(cell("rule.high", float("nan"), 0.0)) == float("inf")

@@ -277,7 +277,8 @@ def test_the_stage_trains_validates_and_saves_a_physics_graph(dataset, episodes,
 
     params = {"dynamics": {"graph": "physics", "hidden": 16, "fc": [16], "epochs": 2, "m": 3, "eval_every": 1,
                            "baselines": True, "ensemble_members": 2, "ensemble_epochs": 1, "plots": 1,
-                           "threads": 1, "device": "cpu", "sensor_lag": True, "worlds": "surface"}}
+                           "threads": 1, "device": "cpu", "sensor_lag": True, "worlds": "surface",
+                           "select": "closed_loop"}}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     out, metrics_path = tmp_path / "dynamics", tmp_path / "metrics.json"
     results = train_dynamics.run(tmp_path / "params.yaml", dataset, out, metrics_path)
@@ -296,7 +297,22 @@ def test_the_stage_trains_validates_and_saves_a_physics_graph(dataset, episodes,
     from pipeline.dataset import read_manifest
     man = read_manifest(dataset).set_index("episode_id")
     assert back.cfg.surfaces == tuple(man.loc[i, "surface"] for i in back.cfg.worlds)  # per-surface draws
-    assert "causal_gru.closed_loop.split.stop_s_model" in json.loads(metrics_path.read_text())
+    assert "causal_gru.closed_loop.split.ax_model" in json.loads(metrics_path.read_text())
+    # the closed loop against the recording (the rule's split-friction run): split has no training world, so the
+    # check is reported (marked) but cannot pick the model, which is then the best open loop
+    for name in ("causal_gru", "paper_gru"):
+        check = {k: v for k, v in results[name].items() if k.startswith("closed_loop_check.")}
+        assert set(check) == {f"closed_loop_check.rule.split.{k}" for k in (
+            "distance_ratio", "lock_model", "lock_recorded", "lock_disagreement", "known_surface")}
+        assert check["closed_loop_check.rule.split.known_surface"] == (0.0 if name == "causal_gru" else 1.0)
+    assert 0.2 < results["causal_gru"]["closed_loop_check.rule.split.distance_ratio"] < 5.0
+    assert "closed_loop_check.error" in results["paper_gru"]  # a GRU draws no worlds: its check counts
+    history = json.loads((out / "config.json").read_text())["history"]
+    vals = [r for r in history if "val_rollout_error" in r]
+    assert [r.get("kept") for r in vals].count(1.0) == 1 and "val_closed_loop_error" not in vals[0]
+    assert min(vals, key=lambda r: r["val_rollout_error"]).get("kept") == 1.0
+    assert "| rule | split * | causal_gru |" in table and "| rule | split | paper_gru (paper's graph) |" in table
+    assert json.loads(metrics_path.read_text())["paper_gru.normalised_rmse@full"] > 0
     with pytest.raises(ValueError, match="dynamics.graph = 'newton': must be one of gru, physics"):
         params["dynamics"]["graph"] = "newton"
         (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))

@@ -117,19 +117,28 @@ def test_dvc_repro_train_dynamics_tiny_logs_a_loadable_model(project):
     _sh(["dvc", "repro", "train_dynamics"], dst, env)
     out = dst / "data" / "dynamics"
     results = json.loads((out / "validation.json").read_text())
-    assert set(results) == {"causal_gru", "gru_one_step", "mlp_ensemble"}
-    assert "| metric | causal_gru | gru_one_step | mlp_ensemble |" in (out / "validation.md").read_text()
+    # the default's physics graph, with the paper's GRU graph beside it
+    assert set(results) == {"causal_gru", "paper_gru", "gru_one_step", "mlp_ensemble"}
+    assert "| metric | causal_gru | paper_gru (paper's graph) | gru_one_step | mlp_ensemble |" in (
+        out / "validation.md").read_text()
     # the closed-loop check from the brake onset, on the validation runs recorded with `rule` (one per surface)
     loop = {k for k in results["causal_gru"] if k.startswith("closed_loop.")}
     assert {k.split(".")[1] for k in loop} == {"high", "split"} and "Closed loop from the brake onset" in (
         out / "validation.md").read_text()
-    assert "causal_gru.closed_loop.split.stop_s_model" in json.loads((dst / "metrics" / "dynamics.json").read_text())
+    headline = json.loads((dst / "metrics" / "dynamics.json").read_text())
+    assert "causal_gru.closed_loop.split.ax_model" in headline
+    assert {"causal_gru.closed_loop_check.rule.high.distance_ratio", "causal_gru.closed_loop_check.error"} <= set(
+        headline)  # the recorded rule runs braked again in the model, as first-class metrics
     assert list((out / "plots").glob("rollout_*.png")) and (out / "horizon_errors.csv").is_file()
 
     from pipeline.dynamics.checkpoint import load
 
     model = load(out)  # weights_only load
-    assert model.cfg.hidden == 32  # the tiny profile's architecture
+    assert model.cfg.hidden == 32 and model.cfg.physics and model.cfg.sensor_lag  # tiny over the default
+    history = json.loads((out / "config.json").read_text())["history"]
+    assert [r.get("kept") for r in history].count(1.0) == 1  # picked by the closed loop within 10 % of the best
+    picked = next(r for r in history if r.get("kept"))
+    assert picked["val_rollout_error"] <= 1.1 * min(r["val_rollout_error"] for r in history if "val_rollout_error" in r)
 
     import mlflow
     import numpy as np
@@ -139,7 +148,7 @@ def test_dvc_repro_train_dynamics_tiny_logs_a_loadable_model(project):
                              output_format="list")[0]
     assert run.data.tags["dataset_digest"] and run.data.metrics["causal_gru/normalised_rmse_at_full"] > 0
     seed = yaml_params(dst)["dynamics"]["seed"]
-    assert run.info.run_name.startswith(f"train_dynamics gru seed {seed} [tiny ")
+    assert run.info.run_name.startswith(f"train_dynamics physics seed {seed} [tiny ")
     assert [d.dataset.name for d in mlflow.MlflowClient().get_run(run.info.run_id).inputs.dataset_inputs] == [
         "reinvbc-decoded"]
     pyfunc = mlflow.pyfunc.load_model(f"runs:/{run.info.run_id}/dynamics_model")

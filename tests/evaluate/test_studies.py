@@ -22,6 +22,7 @@ from pipeline.evaluate.variants import (
 )
 from pipeline.sim.controllers import make_controller
 from tests.conftest import SHARED
+from tests.replay import Replay
 
 ONE = Suite("one", ("high_adhesion_straight",), 40.0)
 
@@ -118,35 +119,6 @@ def test_distance_to_stop_on_a_constant_deceleration():
     d, ts = distance_to_stop(v)
     assert d == pytest.approx(10.0, abs=0.01) and ts == pytest.approx((10 - 1 / 3.6) / 5, abs=0.02)
     assert distance_to_stop(np.full(5, 30.0))[1] == pytest.approx(0.08)  # never stops: all of it
-
-
-class Replay:
-    """A dynamics "model" that knows the car's recorded episodes and replays them (ignores the valve codes): the
-    model-vs-car gap must then be zero. The state is (episode, step), found by matching the start window."""
-
-    def __init__(self, obs: torch.Tensor, h: int) -> None:
-        self.obs, self.h = obs, h
-
-    def warm_up(self, window, generator=None):
-        rows = []
-        for w in window:
-            for e in range(len(self.obs)):
-                for t in range(self.h - 1, self.obs.shape[1]):
-                    if torch.equal(self.obs[e, t - self.h + 1:t + 1], w):
-                        rows.append((e, t))
-                        break
-                else:
-                    continue
-                break
-        return torch.tensor(rows)
-
-    def predict(self, state, obs, u, driver_next, sample=False, generator=None):
-        t = torch.clamp(state[:, 1] + 1, max=self.obs.shape[1] - 1)
-        nxt = self.obs[state[:, 0], t]
-        return nxt, nxt, torch.zeros_like(nxt)
-
-    def advance(self, state, nxt):
-        return state + torch.tensor([0, 1])
 
 
 def test_model_vs_sim_is_exact_for_a_model_that_replays_the_car():

@@ -35,12 +35,15 @@ def test_evaluate_figures_come_from_the_bar_rows_and_the_studies():
 def test_training_figures_are_a_subset_of_the_stage_results():
     results = {"causal_gru": {"normalised_rmse@full": 1.0, "final_speed_error_kmh": 2.0, "stop_time_error_s": 0.1,
                               "speed.mae@full": 5.0, "closed_loop.high.ax_model": -7.0,
-                              "closed_loop.high.ax_model_p10": -8.0, "closed_loop.high.draws": 8.0},
+                              "closed_loop.high.ax_model_p10": -8.0, "closed_loop.high.draws": 8.0,
+                              "closed_loop_check.rule.high.distance_ratio": 0.9,
+                              "closed_loop_check.rule.high.lock_model": 0.5, "closed_loop_check.error": 0.15},
                "mlp_ensemble": {"normalised_rmse@full": 3.0, "final_speed_error_kmh": 4.0}}
     assert headlines.dynamics(results) == {
         "causal_gru.normalised_rmse@full": 1.0, "causal_gru.final_speed_error_kmh": 2.0,
         "causal_gru.stop_time_error_s": 0.1, "causal_gru.closed_loop.high.ax_model": -7.0,
-        "causal_gru.closed_loop.high.ax_model_p10": -8.0, "mlp_ensemble.normalised_rmse@full": 3.0}
+        "causal_gru.closed_loop_check.rule.high.distance_ratio": 0.9, "causal_gru.closed_loop_check.error": 0.15,
+        "mlp_ensemble.normalised_rmse@full": 3.0}
     result = {"policy.sim.bar": 1.1, "policy.sim.objective": 3.0, "policy.target.met": 0.0,
               "policy.target.margin_high": -0.5, "rule.sim.distance_high": 9.0, "abs.sim.distance_high": 8.0,
               "abs.sim.bar": 1.0, "policy.registered_version": 2.0}
