@@ -287,10 +287,11 @@ def test_dynamics_params_build_the_latent_and_refuse_bad_values():
     from tests.conftest import ROOT
 
     base = load_params(ROOT / "params.yaml")
-    cfg = dynamics_config({"dynamics": {**base["dynamics"], "latent": 4, "kl_weight": 10.0}})
+    gru = {**base["dynamics"], "graph": "gru"}  # a latent is a GRU graph's (the physics graph draws worlds)
+    cfg = dynamics_config({"dynamics": {**gru, "latent": 4, "kl_weight": 10.0}})
     assert cfg.latent == 4 and cfg.train.kl_weight == 10.0
-    assert dynamics_config(base).latent == 0  # the default is the paper's model
+    assert dynamics_config(base).latent == 0  # the default draws recorded worlds, no latent
     for bad, msg in (({"latent": -1}, "latent = -1: must be an integer >= 0"),
                      ({"kl_weight": -0.5}, "kl_weight = -0.5: must be a number >= 0")):
         with pytest.raises(ValueError, match=msg):
-            dynamics_config({"dynamics": {**base["dynamics"], **bad}})
+            dynamics_config({"dynamics": {**gru, **bad}})

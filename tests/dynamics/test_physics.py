@@ -301,7 +301,8 @@ def test_the_stage_trains_validates_and_saves_a_physics_graph(dataset, episodes,
     # the closed loop against the recording (the rule's split-friction run): split has no training world, so the
     # check is reported (marked) but cannot pick the model, which is then the best open loop
     for name in ("causal_gru", "paper_gru"):
-        check = {k: v for k, v in results[name].items() if k.startswith("closed_loop_check.")}
+        check = {k: v for k, v in results[name].items()
+                 if k.startswith("closed_loop_check.") and k != "closed_loop_check.error"}
         assert set(check) == {f"closed_loop_check.rule.split.{k}" for k in (
             "distance_ratio", "lock_model", "lock_recorded", "lock_disagreement", "known_surface")}
         assert check["closed_loop_check.rule.split.known_surface"] == (0.0 if name == "causal_gru" else 1.0)
