@@ -34,6 +34,8 @@ def main() -> None:
     ap.add_argument("--sensor-lag", action="store_true", help="the speed sensors read late (dynamics.sensor_lag)")
     ap.add_argument("--worlds", choices=("run", "surface"), default="run",
                     help="one free world per run, or one world and tyre shape per surface (dynamics.worlds)")
+    ap.add_argument("--world-spread", type=float, default=0.1,
+                    help="surface worlds: a run's level within exp(+-this) of its surface's (dynamics.world_spread)")
     ap.add_argument("--decoded", default="data/decoded")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--select", choices=("open_loop", "closed_loop"), default="open_loop",
@@ -45,7 +47,7 @@ def main() -> None:
     man = read_manifest(a.decoded).set_index("episode_id")
     cfg = ModelConfig(20, 128, (128, 128), 0.1, PHYSICS_GRAPH, worlds=tuple(tr.ids),
                       surfaces=tuple(man.loc[e, "surface"] for e in tr.ids), sensor_lag=a.sensor_lag,
-                      world_mode=a.worlds)
+                      world_mode=a.worlds, world_spread=a.world_spread)
     p = TrainParams(epochs=a.epochs, batch=128, lr=1e-3, m=64, curriculum=0.4, grad_clip=1.0, eval_every=3,
                     patience=4, seed=a.seed)
     p = dataclasses.replace(p, select=a.select)
