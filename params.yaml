@@ -50,6 +50,8 @@ dynamics:
   sensor_lag: true             # physics graph only: speed sensors read late, the roll-out carries the car's speeds (bench/RESULTS.md)
   worlds: run                  # physics graph only: run = a free friction level per run; surface = one world and tyre shape per recorded surface
   world_spread: 0.1            # surface worlds only: a run's friction level within exp(+-0.1) of its surface's
+  pitch: false                 # physics graph only: the wheel loads follow the body's pitch, the accelerometer tilts (bench/RESULTS.md)
+  valve_delay: false           # physics graph only: a valve code acts a fitted share of a step late (bench/RESULTS.md)
   kl_weight: 30.0              # latent only: weight of its KL term (1 = the ELBO)
   epochs: 30                   # paper profile: 1000
   batch: 128

@@ -3,7 +3,8 @@ right in closed loop from the brake onset"): the fitted gains, tyre shape, senso
 world. The recipe is the default profile's (``m = 64``, 30 epochs, seed 11); the best epoch is kept by the
 open-loop error on the validation runs in the worlds' mean (the stage's ``train_dynamics`` fits a world to each
 validation run first). Then ``bench/model_closed_loop.py OUT`` and ``bench/tyre_identification.py OUT``.
-Usage: ``python bench/physics_fit.py OUT [--epochs 30] [--seed 11] [--sensor-lag] [--worlds surface] [--decoded DIR]``.
+Usage: ``python bench/physics_fit.py OUT [--epochs 30] [--seed 11] [--sensor-lag] [--pitch] [--valve-delay]
+[--worlds surface] [--substeps 5] [--decoded DIR]``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ def main() -> None:
                     help="one free world per run, or one world and tyre shape per surface (dynamics.worlds)")
     ap.add_argument("--world-spread", type=float, default=0.1,
                     help="surface worlds: a run's level within exp(+-this) of its surface's (dynamics.world_spread)")
+    ap.add_argument("--pitch", action="store_true", help="the load transfer follows the body's pitch (dynamics.pitch)")
+    ap.add_argument("--valve-delay", action="store_true", help="valve codes act late (dynamics.valve_delay)")
+    ap.add_argument("--substeps", type=int, default=5, help="sub-steps of the equations per 20 ms (dynamics.substeps)")
     ap.add_argument("--decoded", default="data/decoded")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--select", choices=("open_loop", "closed_loop"), default="open_loop",
@@ -45,9 +49,9 @@ def main() -> None:
     tr, va = load_split(a.decoded, "train"), load_split(a.decoded, "val")
     norm = Normaliser.fit(tr)
     man = read_manifest(a.decoded).set_index("episode_id")
-    cfg = ModelConfig(20, 128, (128, 128), 0.1, PHYSICS_GRAPH, worlds=tuple(tr.ids),
+    cfg = ModelConfig(20, 128, (128, 128), 0.1, PHYSICS_GRAPH, worlds=tuple(tr.ids), substeps=a.substeps,
                       surfaces=tuple(man.loc[e, "surface"] for e in tr.ids), sensor_lag=a.sensor_lag,
-                      world_mode=a.worlds, world_spread=a.world_spread)
+                      world_mode=a.worlds, world_spread=a.world_spread, pitch=a.pitch, valve_delay=a.valve_delay)
     p = TrainParams(epochs=a.epochs, batch=128, lr=1e-3, m=64, curriculum=0.4, grad_clip=1.0, eval_every=3,
                     patience=4, seed=a.seed)
     p = dataclasses.replace(p, select=a.select)
@@ -79,7 +83,10 @@ def main() -> None:
     ph = model.physics
     with torch.no_grad():
         lag_v, lag_w = (20.0 * ph.lags()).tolist()
-        print(f"sensor lag: ground speed {lag_v:.1f} ms, wheels {lag_w:.1f} ms")
+        print(f"sensor lag: ground speed {lag_v:.1f} ms, wheels {lag_w:.1f} ms; valve delay {20.0 * ph.delay():.1f} ms")
+        if ph.pitch:
+            wn, zeta, kappa = ph.pitch_gains().tolist()
+            print(f"pitch: {wn / 6.2832:.2f} Hz, damping {zeta:.2f}, accelerometer gain {kappa:.3f}")
         print("run surface controller mu_left mu_right a_left a_right b_left b_right")
         for i, e in enumerate(tr.ids):
             row = " ".join(f"{x:.3f}" for x in ph.worlds()[i].tolist())

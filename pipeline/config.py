@@ -151,6 +151,8 @@ class DynamicsConfig:
     #: and tyre shape per recorded surface, each run within ``world_spread`` of it; ``pipeline/dynamics/worlds.py``)
     worlds: str = param("run", choices=WORLD_MODES)
     world_spread: float = param(0.1, gt=0.0, le=1.0)  #: ``surface`` worlds: a run within this share of its road
+    pitch: bool = False  #: ``physics`` only: the load transfer follows the body's pitch, the accelerometer tilts
+    valve_delay: bool = False  #: ``physics`` only: a valve code acts a fitted share of a step late
     train: Any = None  # TrainParams
     baselines: bool = True
     ensemble_members: int = param(7, ge=1)

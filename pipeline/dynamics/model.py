@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
-from pipeline.contract import DYNAMIC_CHANNELS, N_VALVE_CODES, OBS_CHANNELS, PHYSICAL_RANGE, WHEELS
+from pipeline.contract import DYNAMIC_CHANNELS, N_VALVE_CODES, OBS_CHANNELS, PHYSICAL_RANGE, WHEELS, Valve
 from pipeline.dynamics.graph import GRAPH, Node, topological_order
 from pipeline.dynamics.physics import BrakingPhysics
 
@@ -50,6 +50,8 @@ class ModelConfig:
     sensor_lag: bool = False  #: a physics graph's speed sensors read late; it carries the car's own speeds
     world_mode: str = "run"  #: a physics graph's worlds: ``run`` (free per run) or ``surface`` (``worlds.py``)
     world_spread: float = 0.1  #: ``surface`` worlds: a run's level within this share of its surface's
+    pitch: bool = False  #: a physics graph's load transfer follows the body's pitch (a state of the roll-out)
+    valve_delay: bool = False  #: a physics graph's valve codes act a fitted share of a step late
 
     @property
     def physics(self) -> bool:
@@ -67,7 +69,8 @@ class ModelConfig:
                            n["action"], _equations(n)) for n in d["graph"])
         return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0),
                    tuple(d.get("worlds", ())), d.get("substeps", 5), tuple(d.get("surfaces", ())),
-                   d.get("sensor_lag", False), d.get("world_mode", "run"), d.get("world_spread", 0.1))
+                   d.get("sensor_lag", False), d.get("world_mode", "run"), d.get("world_spread", 0.1),
+                   d.get("pitch", False), d.get("valve_delay", False))
 
 
 def _equations(node: dict) -> str:
@@ -127,7 +130,7 @@ class DynamicsModel(nn.Module):
         self.nets = nn.ModuleDict({n.name: ModuleNet(n, cfg) for n in self.order if not n.physics})
         if cfg.physics:
             self.physics = BrakingPhysics(len(cfg.worlds), cfg.substeps, cfg.sensor_lag, cfg.world_mode,
-                                          cfg.surfaces, cfg.world_spread)
+                                          cfg.surfaces, cfg.world_spread, cfg.pitch, cfg.valve_delay)
         if cfg.latent:
             self.prior = SequenceGaussian(len(OBS_CHANNELS), cfg)
             self.posterior = SequenceGaussian(len(OBS_CHANNELS) + N_VALVE_CODES * len(WHEELS) + 1, cfg)
@@ -160,8 +163,10 @@ class DynamicsModel(nn.Module):
         state = {name: net.gru(x[..., net.hist_idx])[1][0] for name, net in self.nets.items()}
         if self.cfg.physics:
             state["world"] = self.physics.draw(len(window), generator, window.device)
-            if self.cfg.sensor_lag:
+            if self.cfg.sensor_lag or self.cfg.pitch:
                 state["truth"] = self.physics.initial_truth(window)
+            if self.cfg.valve_delay:  # the code before the window's end: no control unless told (``codes_before``)
+                state["u_prev"] = torch.full((len(window), len(WHEELS)), int(Valve.NO_CONTROL), device=window.device)
         if self.cfg.latent:
             mu, log_std = self.prior(x)
             noise = torch.randn(mu.shape, generator=generator, device=mu.device) if generator is not None else 0.0
@@ -192,6 +197,8 @@ class DynamicsModel(nn.Module):
                 out[k] = state[k]
         if "truth_next" in state:  # the car's own speeds after the step ``predict`` took (``sensor_lag``)
             out["truth"] = state["truth_next"]
+        if "u_now" in state:  # the codes of that step: the next step's previous ones (``valve_delay``)
+            out["u_prev"] = state["u_now"]
         return out
 
     # --- one step -----------------------------------------------------------------------------------------
@@ -220,7 +227,9 @@ class DynamicsModel(nn.Module):
             if node.physics:
                 idx, cols = self.pred_idx[name], self.cols[name]
                 pred, ls, truth = self.physics.equation(node.physics, obs, nxt, u, state.get("world"),
-                                                        state.get("truth"))
+                                                        state.get("truth"), state.get("u_prev"))
+                if "u_prev" in state:
+                    state["u_now"] = u
                 if truth is not None and "truth" in state:
                     state["truth_next"] = truth  # carried by ``advance``
                 mu = (pred - obs[:, cols] - self.delta_mean[idx]) / self.delta_std[idx]

@@ -15,13 +15,20 @@ the normalised tyre force ``f_i = psi_i mu_i(s_i)`` (``psi_i`` the wheel's share
   at 0 (a brake holds a locked wheel, it cannot turn it backwards): a locked wheel slides at ``mu(1)``, below the
   peak;
 - load: the front axle carries ``psi_f = psi_f0 + lambda (-a_x / g)`` (pitch under braking), split evenly by side;
-- ``ax``, the accelerometer, reads ``dv/dt`` at the end of the step plus a learned offset;
+  with ``pitch`` the load follows the body instead, ``a_x`` replaced by the suspension's response ``x`` to it, a
+  damped second-order ``x'' = wn^2 (dv/dt - x) - 2 zeta wn x'`` carried by the roll-out (the car pitches late
+  and overshoots: rear loads 20-36 % off the instantaneous formula in ABS cycles, ``bench/RESULTS.md``);
+- ``ax``, the accelerometer, reads ``dv/dt`` at the end of the step plus a learned offset; with ``pitch`` also
+  gravity through the pitch angle, ``kappa x`` (the body-fixed sensor tilts with the car);
 - yaw: ``dr/dt = k_y (f_left - f_right) - (k_d / v) (r - k_s v steer)``: the yaw moment of the brake forces (left
   wheels braking harder turn the car left) against the tyres' yaw damping, which pulls the yaw rate to the
   steering's kinematic one and weakens with speed;
 - hydraulics (the pressure node): the master cylinder ``p_m = min(g (f_brake - f_0), p_max)``, and per valve code
   the turbulent-orifice law ``dp/dt = k dp' / sqrt(|dp'| + p_reg)`` towards the master (no control, code 3: both
-  ways; increase, 1: up only), to the accumulator (decrease, 2: ``dp' = -p``) or none (hold, 0), rates per axle.
+  ways; increase, 1: up only), to the accumulator (decrease, 2: ``dp' = -p``) or none (hold, 0), rates per axle;
+  with ``valve_delay`` a code acts a fitted share (up to one step) of its step late: the previous step's code
+  holds for that share (the valve's switching time, the bus and the resampling put a code's effect 5-25 ms after
+  its sample).
 
 With ``sensor_lag`` the sensors read late, as a car's do (its ground-speed estimate and wheel-speed sensors are
 filtered and sampled before the bus): the equations carry the car's own speeds as a state of the roll-out
@@ -49,9 +56,10 @@ from pipeline.contract import (
     PRESSURE_CHANNELS,
     WHEEL_SPEED_CHANNELS,
     G,
-    Valve,
 )
+from pipeline.dynamics import hydraulics
 from pipeline.dynamics.graph import PHYSICS_PREDICTS as PREDICTS
+from pipeline.dynamics.hydraulics import HYD_INIT
 from pipeline.dynamics.worlds import LOG_RANGE, WorldTable
 from pipeline.dynamics.worlds import gain as _gain
 
@@ -67,12 +75,10 @@ SIDE = torch.tensor([0, 1, 0, 1])  #: fl, fr, rl, rr -> left, right
 #: (m/s² per unit of normalised force), brake gain r k / J (m/s² per MPa), drive gain (m/s² per N of pedal force)
 INIT = {"k": (1000.0, 1000.0), "b": (50.0, 50.0), "d": (1.0, 0.1), "psi_f0": 0.55, "transfer": 0.1, "c0": 0.1,
         "c2": 4e-4, "yaw": (2.0, 20.0, 1 / (15.5 * 2.68))}  # yaw: k_y (rad/s² per g), k_d (m/s²), k_s (1/m)
-#: starting values of the hydraulics (every one fitted): master gain (MPa/N), pedal preload (N), booster limit (MPa),
-#: orifice gains (MPa/s per sqrt(MPa)) of no control, increase and decrease
-HYD_INIT = {"gain": 0.03, "preload": 10.0, "p_max": 20.0, "k": (40.0, 5.0, 20.0)}
 PSI_LOGIT0 = math.log(INIT["psi_f0"] / (1.0 - INIT["psi_f0"]))  #: the front share's starting logit
-FRONT_SHARE = (0.2, 0.8)  #: bounds of the front axle's share of the weight
-P_REG = 0.05  #: orifice regularisation (MPa): the flow law is smooth at zero pressure difference
+FRONT_SHARE = (0.1, 0.95)  #: bounds of the front axle's share of the weight (a C-segment car at 1 g: ~0.84)
+#: starting values of the body's pitch (fitted): natural frequency (Hz), damping ratio, accelerometer gravity gain
+PITCH_INIT = (1.5, 0.5, 0.04)
 LAG_CHANNELS = [0, 1, 1, 1, 1]  #: the truth state's columns (v, w_fl..w_rr) -> their lag (ground speed, wheels)
 __all__ = ["LOG_RANGE", "BrakingPhysics"]
 
@@ -82,10 +88,16 @@ class BrakingPhysics(WorldTable):
     as in ``worlds.py``), ``substeps`` per control step."""
 
     def __init__(self, worlds: int, substeps: int = 5, sensor_lag: bool = False, mode: str = "run",
-                 surfaces: tuple[str, ...] = (), spread: float = 0.1) -> None:
+                 surfaces: tuple[str, ...] = (), spread: float = 0.1, pitch: bool = False,
+                 valve_delay: bool = False) -> None:
         super().__init__(worlds, mode, surfaces, spread)
         self.substeps = substeps
-        self.sensor_lag = sensor_lag
+        self.sensor_lag, self.pitch, self.valve_delay = sensor_lag, pitch, valve_delay
+        if pitch:  # log multiples of PITCH_INIT
+            self.log_pitch = nn.Parameter(torch.zeros(3))
+            self.register_buffer("pitch0", torch.tensor(PITCH_INIT), persistent=False)
+        if valve_delay:  # the logit of the delay's share of a step (0.5 before fitting)
+            self.delay_raw = nn.Parameter(torch.zeros(()))
         if sensor_lag:  # ground speed, wheel speeds: the logit of the lag's share of a step (0.5 before fitting)
             self.lag_raw = nn.Parameter(torch.zeros(2))
         # every gain is positive: value = start * exp(parameter), the parameter starts at 0
@@ -114,10 +126,32 @@ class BrakingPhysics(WorldTable):
 
     def initial_truth(self, window: torch.Tensor) -> torch.Tensor:
         """The car's own speeds ``(B, 5)`` (v, w_fl..w_rr; m/s) at the end of a window ``(B, h, 18)`` of readings
-        (contract units) that lag by ``lags``: the last reading moved on by its lag times the last change."""
+        (contract units) that lag by ``lags``: the last reading moved on by its lag times the last change; with
+        ``pitch`` then the suspension's state ``(x, x')`` (m/s², m/s³): its response run over the window's
+        accelerometer readings."""
         cols = [I_V, *I_W]
         last, prev = window[:, -1, cols], window[:, -2, cols]
-        return (last + self.lags()[LAG_CHANNELS] * (last - prev)).clamp_min(0.0) / KMH_PER_MS
+        speeds = (last + self.lags()[LAG_CHANNELS] * (last - prev)).clamp_min(0.0) / KMH_PER_MS
+        if not self.pitch:
+            return speeds
+        wn, zeta, kappa = self.pitch_gains()
+        ax = (window[:, :, I_AX] - self.ax_offset) / (1.0 + kappa)
+        x, rate = ax[:, 0], torch.zeros_like(ax[:, 0])
+        for t in range(1, window.shape[1]):
+            x, rate = self._suspension(x, rate, ax[:, t], wn, zeta, DT_CONTROL)
+        return torch.cat([speeds, x[:, None], rate[:, None]], 1)
+
+    def pitch_gains(self) -> torch.Tensor:
+        """The body's pitch ``(wn (rad/s), zeta, kappa)``: natural frequency, damping ratio, accelerometer gain."""
+        wn, zeta, kappa = self.pitch0 * _gain(self.log_pitch)
+        return torch.stack([2 * math.pi * wn, zeta, kappa])
+
+    @staticmethod
+    def _suspension(x: torch.Tensor, rate: torch.Tensor, target: torch.Tensor, wn: torch.Tensor, zeta: torch.Tensor,
+                    dt: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """One semi-implicit Euler step of ``x'' = wn^2 (target - x) - 2 zeta wn x'``."""
+        rate = rate + dt * (wn * wn * (target - x) - 2.0 * zeta * wn * rate)
+        return x + dt * rate, rate
 
     # --- the equations ------------------------------------------------------------------------------------
     def tyre(self, s: torch.Tensor, world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -143,10 +177,14 @@ class BrakingPhysics(WorldTable):
         psi_f0 = torch.sigmoid(self.psi_raw[0] + PSI_LOGIT0)
         transfer = INIT["transfer"] * _gain(self.psi_raw[1])
         k_y, k_d, k_s = self.yaw0 * _gain(self.log_yaw)
+        pitched = self.pitch and truth is not None and truth.shape[1] > 5
+        if pitched:
+            wn, zeta, kappa = self.pitch_gains()
+            load_ax, load_rate = truth[:, 5], truth[:, 6]
         if truth is None:
             v, w = obs[:, I_V] / KMH_PER_MS, obs[:, I_W] / KMH_PER_MS
         else:
-            v, w = truth[:, 0], truth[:, 1:]
+            v, w = truth[:, 0], truth[:, 1:5]
         v_then, w_then = v, w
         ax, r = obs[:, I_AX], obs[:, I_YAW]
         p0, p1, f_acc = obs[:, I_P], nxt[:, I_P], nxt[:, [I_FACC]]
@@ -156,7 +194,7 @@ class BrakingPhysics(WorldTable):
         dv = torch.zeros_like(v)
         for j in range(self.substeps):
             p = p0 + (p1 - p0) * (j + 1) / self.substeps
-            front = (psi_f0 + transfer * (-ax / G)).clamp(*FRONT_SHARE)
+            front = (psi_f0 + transfer * (-(load_ax if pitched else ax) / G)).clamp(*FRONT_SHARE)
             psi = torch.stack([front, front, 1 - front, 1 - front], 1) / 2
             ref = v.clamp_min(V_MIN)[:, None]
             s = (v[:, None] - w) / ref
@@ -171,18 +209,24 @@ class BrakingPhysics(WorldTable):
             r = (r + dt * (moment + damp * k_s * v * steer)) / (1.0 + dt * damp)
             v = (v + dt * dv).clamp_min(0.0)
             ax = dv
+            if pitched:
+                load_ax, load_rate = self._suspension(load_ax, load_rate, dv, wn, zeta, dt)
         lag_v, lag_w = self.lags()
         v_read, w_read = (1 - lag_v) * v + lag_v * v_then, (1 - lag_w) * w + lag_w * w_then
-        return (torch.cat([w_read * KMH_PER_MS, (v_read * KMH_PER_MS)[:, None], (dv + self.ax_offset)[:, None],
-                           r[:, None]], 1), torch.cat([v[:, None], w], 1))
+        ax_read, state = dv + self.ax_offset, [v[:, None], w]
+        if pitched:
+            ax_read, state = ax_read + kappa * load_ax, [*state, load_ax[:, None], load_rate[:, None]]
+        return (torch.cat([w_read * KMH_PER_MS, (v_read * KMH_PER_MS)[:, None], ax_read[:, None], r[:, None]], 1),
+                torch.cat(state, 1))
 
     def equation(self, name: str, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor, world: torch.Tensor | None,
-                 truth: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+                 truth: torch.Tensor | None = None, u_prev: torch.Tensor | None = None
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """The prediction at t+1 (contract units) of the graph node computed by equations ``name`` (one of
-        ``EQUATIONS``), the log-std of its normalised one-step deltas, and the car's own speeds at t+1 (the
-        chassis; None for the hydraulics)."""
+        ``EQUATIONS``), the log-std of its normalised one-step deltas, and the car's own state at t+1 (the
+        chassis; None for the hydraulics). ``u_prev``: the previous step's codes (``valve_delay``)."""
         if name == "hydraulics":
-            return self.pressures(obs, nxt, u), self.p_log_std, None
+            return self.pressures(obs, nxt, u, u_prev), self.p_log_std, None
         if name == "chassis":
             if world is None:
                 raise ValueError("the chassis equations need each episode's world")
@@ -190,23 +234,18 @@ class BrakingPhysics(WorldTable):
             return pred, self.log_std, truth_next
         raise ValueError(f"unknown physics equations {name!r}; known: {', '.join(EQUATIONS)}")
 
-    def pressures(self, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    def delay(self) -> torch.Tensor:
+        """The fitted valve delay, in 20 ms steps (0 without ``valve_delay``)."""
+        return torch.sigmoid(self.delay_raw) if self.valve_delay else self.log_mc.new_zeros(())
+
+    def pressures(self, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor, u_prev: torch.Tensor | None = None
+                  ) -> torch.Tensor:
         """Wheel pressures at t+1 ``(B, 4)`` (MPa) from those at t in ``obs (B, 18)``, the valve codes ``u (B, 4)``
-        applied over the step and the pedal force at t+1 in ``nxt`` (the hydraulics in the module docstring)."""
+        applied over the step and the pedal force at t+1 in ``nxt`` (the hydraulics in the module docstring);
+        with ``valve_delay`` and ``u_prev (B, 4)`` the previous codes act over the delay's share of the step."""
         gain, preload, p_max = self.mc0 * _gain(self.log_mc)
-        pm = (gain * (nxt[:, I_FB] - preload)).clamp(min=0.0)
-        pm = torch.minimum(pm, p_max)[:, None]
         k = (self.orifice0 * _gain(self.log_orifice))[AXLE.to(obs.device)]  # (4, 3)
-        p = obs[:, I_P].clamp_min(0.0)  # a real sensor can read a little below 0
-        dt = DT_CONTROL / self.substeps
-        u = u.long()
-        for _ in range(self.substeps):
-            to_master = pm - p
-            flow = to_master / torch.sqrt(to_master.abs() + P_REG)
-            normal = p + dt * k[:, 0] * flow
-            normal = torch.where((normal - pm) * (p - pm) < 0, pm.expand_as(p), normal)  # never past the master
-            inc = torch.minimum(p + dt * k[:, 1] * flow.clamp_min(0.0), torch.maximum(p, pm))
-            dec = (p - dt * k[:, 2] * p / torch.sqrt(p + P_REG)).clamp_min(0.0)
-            p = torch.where(u == int(Valve.NO_CONTROL), normal, torch.where(
-                u == int(Valve.INCREASE), inc, torch.where(u == int(Valve.DECREASE), dec, p)))
-        return p.clamp_min(0.0)
+        late = self.delay() * self.substeps if self.valve_delay and u_prev is not None else None
+        return hydraulics.pressures(obs[:, I_P].clamp_min(0.0),  # a real sensor can read a little below 0
+                                    hydraulics.master(nxt[:, I_FB], gain, preload, p_max), k, u, self.substeps,
+                                    DT_CONTROL / self.substeps, u_prev, late)

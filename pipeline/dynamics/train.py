@@ -61,6 +61,8 @@ def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid
     h = model.cfg.h
     m = valid.shape[1]
     state = model.warm_up(obs[:, :h])
+    if isinstance(state, dict) and "u_prev" in state:  # the recorded code before the first predicted step
+        state["u_prev"] = u[:, h - 2]
     if model.cfg.physics:
         if world is None:
             raise ValueError("a physics graph's roll-out loss needs each window's world")

@@ -40,6 +40,8 @@ def rollout(model: Rollable, eps: EpisodeSet, h: int, device: str = "cpu", world
     obs, u = eps.obs.to(device), eps.u.to(device)
     pred = obs.clone()
     state = model.warm_up(obs[:, :h])
+    if isinstance(state, dict) and "u_prev" in state:  # the recorded code before the first predicted step
+        state["u_prev"] = u[:, h - 2]
     if worlds is not None:
         state["world"] = worlds.to(device)
     cur = obs[:, h - 1]
