@@ -41,6 +41,7 @@ class ModelEnv:
         self.model, self.h, self.b, self.h_max, self.v_eps, self.sample = model, h, batch, h_max, v_eps, sample
         self.device = device
         self.obs_data = data.obs.to(device)
+        self.u_data = data.u.to(device)  # the recorded codes: the one before a start acts into its first step
         self.length = data.length.to(device)
         self.gen = torch.Generator(device=device).manual_seed(seed)
         # valid starts: a full window behind, a next sample ahead, still moving
@@ -66,6 +67,8 @@ class ModelEnv:
         steps = torch.arange(-(self.h - 1), 1, device=self.device)
         window = self.obs_data[ep[:, None], t0[:, None] + steps[None]]
         state = self.model.warm_up(window, generator=self.gen)
+        if isinstance(state, dict) and "u_prev" in state:  # ``valve_delay``: the code that acted before the start
+            state["u_prev"] = self.u_data[ep, t0 - 1].long()
         if full:
             self.ep, self.t, self.steps, self.window, self.state = ep, t0, torch.zeros_like(t0), window, state
         else:

@@ -20,66 +20,17 @@ default: ``bench/RESULTS.md``, "A per-episode latent").
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-
 import torch
 from torch import nn
 
 from pipeline.contract import DYNAMIC_CHANNELS, N_VALVE_CODES, OBS_CHANNELS, PHYSICAL_RANGE, WHEELS, Valve
-from pipeline.dynamics.graph import GRAPH, Node, topological_order
+from pipeline.dynamics.graph import Node, topological_order
+from pipeline.dynamics.model_config import ModelConfig
 from pipeline.dynamics.physics import BrakingPhysics
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
 IDX = {c: i for i, c in enumerate(OBS_CHANNELS)}
 DYN_IDX = torch.tensor([IDX[c] for c in DYNAMIC_CHANNELS])
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """Architecture (saved with the weights; a mismatch on load is an error)."""
-
-    h: int = 20
-    hidden: int = 128
-    fc: tuple[int, ...] = (128, 128)
-    dropout: float = 0.1
-    graph: tuple[Node, ...] = field(default_factory=lambda: GRAPH)
-    latent: int = 0  #: per-episode latent size (0: none, the paper's model)
-    worlds: tuple[str, ...] = ()  #: a physics graph's fitted worlds: the training episodes' ids, one world each
-    substeps: int = 5  #: a physics graph's sub-steps per 20 ms control step
-    surfaces: tuple[str, ...] = ()  #: a physics graph's recorded surface label per world (the manifest's ``surface``)
-    sensor_lag: bool = False  #: a physics graph's speed sensors read late; it carries the car's own speeds
-    world_mode: str = "run"  #: a physics graph's worlds: ``run`` (free per run) or ``surface`` (``worlds.py``)
-    world_spread: float = 0.1  #: ``surface`` worlds: a run's level within this share of its surface's
-    pitch: bool = False  #: a physics graph's load transfer follows the body's pitch (a state of the roll-out)
-    valve_delay: bool = False  #: a physics graph's valve codes act a fitted share of a step late
-
-    @property
-    def physics(self) -> bool:
-        """Whether a module of the graph is the braking car's equations (``physics.py``)."""
-        return any(n.physics for n in self.graph)
-
-    def to_json(self) -> dict:
-        d = asdict(self)
-        d["graph"] = [asdict(n) for n in self.graph]
-        return d
-
-    @classmethod
-    def from_json(cls, d: dict) -> ModelConfig:
-        graph = tuple(Node(n["name"], tuple(n["predicts"]), tuple(n["history"]), tuple(n["next_inputs"]),
-                           n["action"], _equations(n)) for n in d["graph"])
-        return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0),
-                   tuple(d.get("worlds", ())), d.get("substeps", 5), tuple(d.get("surfaces", ())),
-                   d.get("sensor_lag", False), d.get("world_mode", "run"), d.get("world_spread", 0.1),
-                   d.get("pitch", False), d.get("valve_delay", False))
-
-
-def _equations(node: dict) -> str:
-    """A saved node's ``physics`` (``Node.physics``): before the equations had names a physics node said ``true``,
-    and its action input told the hydraulics from the chassis."""
-    physics = node.get("physics", "")
-    if physics is True:
-        return "hydraulics" if node["action"] else "chassis"
-    return physics or ""
 
 
 class ModuleNet(nn.Module):
@@ -165,7 +116,7 @@ class DynamicsModel(nn.Module):
             state["world"] = self.physics.draw(len(window), generator, window.device)
             if self.cfg.sensor_lag or self.cfg.pitch:
                 state["truth"] = self.physics.initial_truth(window)
-            if self.cfg.valve_delay:  # the code before the window's end: no control unless told (``codes_before``)
+            if self.cfg.valve_delay:  # the code before the window's end: no control unless the caller sets it
                 state["u_prev"] = torch.full((len(window), len(WHEELS)), int(Valve.NO_CONTROL), device=window.device)
         if self.cfg.latent:
             mu, log_std = self.prior(x)
@@ -229,7 +180,7 @@ class DynamicsModel(nn.Module):
                 pred, ls, truth = self.physics.equation(node.physics, obs, nxt, u, state.get("world"),
                                                         state.get("truth"), state.get("u_prev"))
                 if "u_prev" in state:
-                    state["u_now"] = u
+                    state["u_now"] = u.long().clone()  # not the caller's tensor: a partial reset writes into it
                 if truth is not None and "truth" in state:
                     state["truth_next"] = truth  # carried by ``advance``
                 mu = (pred - obs[:, cols] - self.delta_mean[idx]) / self.delta_std[idx]

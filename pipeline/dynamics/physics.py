@@ -23,12 +23,9 @@ the normalised tyre force ``f_i = psi_i mu_i(s_i)`` (``psi_i`` the wheel's share
 - yaw: ``dr/dt = k_y (f_left - f_right) - (k_d / v) (r - k_s v steer)``: the yaw moment of the brake forces (left
   wheels braking harder turn the car left) against the tyres' yaw damping, which pulls the yaw rate to the
   steering's kinematic one and weakens with speed;
-- hydraulics (the pressure node): the master cylinder ``p_m = min(g (f_brake - f_0), p_max)``, and per valve code
-  the turbulent-orifice law ``dp/dt = k dp' / sqrt(|dp'| + p_reg)`` towards the master (no control, code 3: both
-  ways; increase, 1: up only), to the accumulator (decrease, 2: ``dp' = -p``) or none (hold, 0), rates per axle;
-  with ``valve_delay`` a code acts a fitted share (up to one step) of its step late: the previous step's code
-  holds for that share (the valve's switching time, the bus and the resampling put a code's effect 5-25 ms after
-  its sample).
+- hydraulics (the pressure node): ``hydraulics.py``, rates per axle; with ``valve_delay`` a code acts a fitted
+  share (up to one step) of its step late, the previous code holding for that share (the valve's switching, the
+  bus and the resampling put a code's effect 5-25 ms after its sample).
 
 With ``sensor_lag`` the sensors read late, as a car's do (its ground-speed estimate and wheel-speed sensors are
 filtered and sampled before the bus): the equations carry the car's own speeds as a state of the roll-out
@@ -76,7 +73,8 @@ SIDE = torch.tensor([0, 1, 0, 1])  #: fl, fr, rl, rr -> left, right
 INIT = {"k": (1000.0, 1000.0), "b": (50.0, 50.0), "d": (1.0, 0.1), "psi_f0": 0.55, "transfer": 0.1, "c0": 0.1,
         "c2": 4e-4, "yaw": (2.0, 20.0, 1 / (15.5 * 2.68))}  # yaw: k_y (rad/s² per g), k_d (m/s²), k_s (1/m)
 PSI_LOGIT0 = math.log(INIT["psi_f0"] / (1.0 - INIT["psi_f0"]))  #: the front share's starting logit
-FRONT_SHARE = (0.1, 0.95)  #: bounds of the front axle's share of the weight (a C-segment car at 1 g: ~0.84)
+FRONT_SHARE = (0.2, 0.8)  #: bounds of the front axle's share of the weight (saved models keep them)
+FRONT_SHARE_PITCH = (0.1, 0.95)  #: with ``pitch``: a C-segment car carries ~0.84 on its front axle at 1 g
 #: starting values of the body's pitch (fitted): natural frequency (Hz), damping ratio, accelerometer gravity gain
 PITCH_INIT = (1.5, 0.5, 0.04)
 LAG_CHANNELS = [0, 1, 1, 1, 1]  #: the truth state's columns (v, w_fl..w_rr) -> their lag (ground speed, wheels)
@@ -137,8 +135,9 @@ class BrakingPhysics(WorldTable):
         wn, zeta, kappa = self.pitch_gains()
         ax = (window[:, :, I_AX] - self.ax_offset) / (1.0 + kappa)
         x, rate = ax[:, 0], torch.zeros_like(ax[:, 0])
-        for t in range(1, window.shape[1]):
-            x, rate = self._suspension(x, rate, ax[:, t], wn, zeta, DT_CONTROL)
+        for t in range(1, window.shape[1]):  # with the roll-out's sub-steps: as stable as the roll-out
+            for _ in range(self.substeps):
+                x, rate = self._suspension(x, rate, ax[:, t], wn, zeta, DT_CONTROL / self.substeps)
         return torch.cat([speeds, x[:, None], rate[:, None]], 1)
 
     def pitch_gains(self) -> torch.Tensor:
@@ -177,7 +176,10 @@ class BrakingPhysics(WorldTable):
         psi_f0 = torch.sigmoid(self.psi_raw[0] + PSI_LOGIT0)
         transfer = INIT["transfer"] * _gain(self.psi_raw[1])
         k_y, k_d, k_s = self.yaw0 * _gain(self.log_yaw)
-        pitched = self.pitch and truth is not None and truth.shape[1] > 5
+        pitched = self.pitch
+        bounds = FRONT_SHARE_PITCH if pitched else FRONT_SHARE
+        if pitched and (truth is None or truth.shape[1] != 7):
+            raise ValueError("a pitching model's chassis needs the carried state of 7 columns (initial_truth)")
         if pitched:
             wn, zeta, kappa = self.pitch_gains()
             load_ax, load_rate = truth[:, 5], truth[:, 6]
@@ -194,7 +196,7 @@ class BrakingPhysics(WorldTable):
         dv = torch.zeros_like(v)
         for j in range(self.substeps):
             p = p0 + (p1 - p0) * (j + 1) / self.substeps
-            front = (psi_f0 + transfer * (-(load_ax if pitched else ax) / G)).clamp(*FRONT_SHARE)
+            front = (psi_f0 + transfer * (-(load_ax if pitched else ax) / G)).clamp(*bounds)
             psi = torch.stack([front, front, 1 - front, 1 - front], 1) / 2
             ref = v.clamp_min(V_MIN)[:, None]
             s = (v[:, None] - w) / ref

@@ -6,6 +6,8 @@ import pytest
 import torch
 
 from pipeline.contract import OBS_CHANNELS, Valve
+from pipeline.dynamics import hydraulics
+from pipeline.dynamics.env import ModelEnv
 from pipeline.dynamics.graph import PHYSICS_GRAPH
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.physics import PREDICTS, BrakingPhysics
@@ -58,6 +60,22 @@ def test_the_accelerometer_reads_gravity_through_the_pitch_and_the_roll_out_carr
 
 
 @torch.no_grad()
+def test_a_pitched_body_loads_the_front_wheels_and_unloads_the_rear():
+    """Slipping wheels under the pitch of a steady stop: the front tyres carry more, so their force spins the front
+    wheels back towards the car's speed faster than a level body's would, and the rear ones slower."""
+    ph = BrakingPhysics(worlds=1, sensor_lag=True, pitch=True)
+    obs = _obs(40.0, p=6.0, wheel=[34.0, 34.0, 34.0, 34.0])
+    pitched_state = ph.initial_truth(_window([-9.0] * 80))
+    flat_state = ph.initial_truth(_window([0.0] * 80))
+    pitched_state[:, :5], flat_state[:, :5] = pitched_state[:, :5].clone(), pitched_state[:, :5].clone()
+    pitched = ph(obs, obs.clone(), _world(), pitched_state)[0][0, :4]
+    flat = ph(obs, obs.clone(), _world(), flat_state)[0][0, :4]
+    assert (pitched[:2] > flat[:2] + 0.05).all() and (pitched[2:] < flat[2:] - 0.05).all()
+    with pytest.raises(ValueError, match="7 columns"):
+        ph(obs, obs.clone(), _world(), pitched_state[:, :5])
+
+
+@torch.no_grad()
 def test_a_valve_code_acts_the_delays_share_of_a_step_late():
     ph = BrakingPhysics(worlds=1, valve_delay=True)
     obs = _obs(40.0, p=5.0)
@@ -74,6 +92,15 @@ def test_a_valve_code_acts_the_delays_share_of_a_step_late():
     half = ph.pressures(obs, nxt, inc, dec)
     assert (only_dec < half).all() and (half < only_inc).all()
     assert float(ph.delay()) == pytest.approx(0.5)
+    # the previous code acts first: 3 of 5 sub-steps of decrease, then 2 of increase
+    ph.delay_raw.fill_(float(torch.logit(torch.tensor(0.6))))
+    k = (ph.orifice0 * ph.log_orifice.exp())[[0, 0, 1, 1]]
+    pm = hydraulics.master(nxt[:, I_FB], *(ph.mc0 * ph.log_mc.exp()))
+    p = obs[:, I_P]
+    for code in (dec, dec, dec, inc, inc):
+        p = hydraulics.valve_step(p, pm, k, code, 0.004)
+    assert torch.allclose(ph.pressures(obs, nxt, inc, dec), p, atol=1e-5)
+    assert not torch.allclose(ph.pressures(obs, nxt, dec, inc), p, atol=1e-3)
 
 
 @torch.no_grad()
@@ -87,6 +114,39 @@ def test_the_model_carries_the_previous_codes_and_saves_both_switches():
     assert (state["u_prev"] == int(Valve.NO_CONTROL)).all() and state["truth"].shape == (2, 7)
     u = torch.tensor([[2, 2, 1, 1], [0, 0, 0, 0]])
     nxt, _, _ = model.predict(state, window[:, -1], u, window[:, -1])
-    assert torch.equal(model.advance(state, nxt)["u_prev"], u)
-    before = _obs(40.0, p=2.0, n=1)
-    assert float(nxt[0, I_P[0]]) != float(before[0, I_P[0]])  # the codes reach the pressures
+    carried = model.advance(state, nxt)["u_prev"]
+    assert torch.equal(carried, u)
+    u[:] = 3
+    assert not torch.equal(carried, u)  # a copy: the caller may reuse its tensor
+    braking = window.clone()
+    braking[:, :, I_FB] = 400.0
+    held = model.warm_up(braking)
+    held["u_prev"] = torch.full((2, 4), int(Valve.HOLD))
+    free = model.warm_up(braking)
+    hold = torch.full((2, 4), int(Valve.HOLD))
+    after_hold = model.predict(held, braking[:, -1], hold, braking[:, -1])[0]
+    after_free = model.predict(free, braking[:, -1], hold, braking[:, -1])[0]
+    assert (after_free[:, I_P] > after_hold[:, I_P] + 0.1).all()  # no control before: pressure still rose
+
+
+class _Episodes:
+    """Two recorded episodes with codes of their own (``EpisodeSet``'s fields that ``ModelEnv`` reads)."""
+
+    def __init__(self):
+        self.obs = _obs(40.0, p=2.0, n=12)[None].repeat(2, 1, 1)
+        self.obs[:, :, I_FB] = 400.0
+        self.u = torch.stack([torch.full((12, 4), int(Valve.DECREASE)), torch.full((12, 4), int(Valve.HOLD))])
+        self.length = torch.tensor([12, 12])
+        self.ids = ["a", "b"]
+
+
+@torch.no_grad()
+def test_the_model_environment_starts_from_the_recorded_previous_code():
+    cfg = ModelConfig(h=4, hidden=8, fc=(8,), graph=PHYSICS_GRAPH, worlds=("a",), sensor_lag=True, pitch=True,
+                      valve_delay=True)
+    env = ModelEnv(DynamicsModel(cfg), _Episodes(), h=4, batch=2)
+    env.reset_at(torch.tensor([0, 1]), torch.tensor([5, 7]))
+    assert env.state["u_prev"].tolist() == [[int(Valve.DECREASE)] * 4, [int(Valve.HOLD)] * 4]
+    env.reset_at(torch.tensor([1]), torch.tensor([6]), idx=torch.tensor([0]))
+    assert env.state["u_prev"].tolist() == [[int(Valve.HOLD)] * 4] * 2
+    assert env.state["truth"].shape == (2, 7)
