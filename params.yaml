@@ -52,6 +52,9 @@ dynamics:
   world_spread: 0.1            # surface worlds only: a run's friction level within exp(+-0.1) of its surface's
   pitch: false                 # physics graph only: the wheel loads follow the body's pitch, the accelerometer tilts (bench/RESULTS.md)
   valve_delay: false           # physics graph only: a valve code acts a fitted share of a step late (bench/RESULTS.md)
+  car: null                    # physics graph only: the car's data sheet (known wheel, brake, load, resistance gains; docs/can.md)
+  coupled: false               # physics graph only: the body brakes with the tyre force after the wheels' sub-step (bench/RESULTS.md)
+  planar: false                # physics graph only, with car: the body slides and spins in the plane (bench/RESULTS.md)
   kl_weight: 30.0              # latent only: weight of its KL term (1 = the ELBO)
   epochs: 30                   # paper profile: 1000
   batch: 128

@@ -4,7 +4,7 @@ world. The recipe is the default profile's (``m = 64``, 30 epochs, seed 11); the
 open-loop error on the validation runs in the worlds' mean (the stage's ``train_dynamics`` fits a world to each
 validation run first). Then ``bench/model_closed_loop.py OUT`` and ``bench/tyre_identification.py OUT``.
 Usage: ``python bench/physics_fit.py OUT [--epochs 30] [--seed 11] [--sensor-lag] [--pitch] [--valve-delay]
-[--worlds surface] [--substeps 5] [--decoded DIR]``.
+[--worlds surface] [--substeps 5] [--car] [--coupled] [--planar] [--decoded DIR]``.
 """
 
 from __future__ import annotations
@@ -21,10 +21,19 @@ from pipeline.dataset import read_manifest
 from pipeline.dynamics import checkpoint
 from pipeline.dynamics.closed_loop import by_controller, loop_error
 from pipeline.dynamics.data import Normaliser, load_split
+from pipeline.dynamics.datasheet import DataSheet
 from pipeline.dynamics.graph import PHYSICS_GRAPH
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
+from pipeline.dynamics.physics import CORNER0
 from pipeline.dynamics.train import TrainParams, train
 from pipeline.dynamics.validate import metrics, rollout
+from pipeline.dynamics.worlds import gain
+from pipeline.sim.params import VehicleParams
+
+
+def test_car_sheet() -> DataSheet:
+    """The simulated test car's data sheet (what its maker would publish)."""
+    return DataSheet.from_mapping(VehicleParams().data_sheet())
 
 
 def main() -> None:
@@ -40,6 +49,10 @@ def main() -> None:
     ap.add_argument("--pitch", action="store_true", help="the load transfer follows the body's pitch (dynamics.pitch)")
     ap.add_argument("--valve-delay", action="store_true", help="valve codes act late (dynamics.valve_delay)")
     ap.add_argument("--substeps", type=int, default=5, help="sub-steps of the equations per 20 ms (dynamics.substeps)")
+    ap.add_argument("--car", action="store_true",
+                    help="the test car's data sheet gives the wheel, brake, load and resistance gains (dynamics.car)")
+    ap.add_argument("--coupled", action="store_true", help="the body gets the wheels' implicit tyre force")
+    ap.add_argument("--planar", action="store_true", help="the body moves in the plane (needs --car)")
     ap.add_argument("--decoded", default="data/decoded")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--select", choices=("open_loop", "closed_loop"), default="open_loop",
@@ -51,7 +64,8 @@ def main() -> None:
     man = read_manifest(a.decoded).set_index("episode_id")
     cfg = ModelConfig(20, 128, (128, 128), 0.1, PHYSICS_GRAPH, worlds=tuple(tr.ids), substeps=a.substeps,
                       surfaces=tuple(man.loc[e, "surface"] for e in tr.ids), sensor_lag=a.sensor_lag,
-                      world_mode=a.worlds, world_spread=a.world_spread, pitch=a.pitch, valve_delay=a.valve_delay)
+                      world_mode=a.worlds, world_spread=a.world_spread, pitch=a.pitch, valve_delay=a.valve_delay,
+                      known=test_car_sheet().gains() if a.car else (), coupled=a.coupled, planar=a.planar)
     p = TrainParams(epochs=a.epochs, batch=128, lr=1e-3, m=64, curriculum=0.4, grad_clip=1.0, eval_every=3,
                     patience=4, seed=a.seed)
     p = dataclasses.replace(p, select=a.select)
@@ -87,6 +101,8 @@ def main() -> None:
         if ph.pitch:
             wn, zeta, kappa = ph.pitch_gains().tolist()
             print(f"pitch: {wn / 6.2832:.2f} Hz, damping {zeta:.2f}, accelerometer gain {kappa:.3f}")
+        if ph.planar:
+            print(f"cornering stiffness / longitudinal: {CORNER0 * float(gain(ph.log_corner)):.3f}")
         print("run surface controller mu_left mu_right a_left a_right b_left b_right")
         for i, e in enumerate(tr.ids):
             row = " ".join(f"{x:.3f}" for x in ph.worlds()[i].tolist())

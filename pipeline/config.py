@@ -19,9 +19,9 @@ from typing import TYPE_CHECKING, Any
 from pipeline.canbus.decode import DecodeParams
 from pipeline.canbus.logs import WRITE_FORMATS
 from pipeline.canbus.quality import QualityLimits
-from pipeline.dynamics.graph import GRAPHS, WORLD_MODES
+from pipeline.dynamics.stage_params import DynamicsConfig, dynamics_config
 from pipeline.names import TRACK_NAMES
-from pipeline.schema import DEVICE, FOLDER_NAME, ConfigError, param, show, split, unknown_keys, values_of
+from pipeline.schema import DEVICE, DEVICES, FOLDER_NAME, ConfigError, param, show, split, unknown_keys, values_of
 from pipeline.yamlfile import read_yaml
 
 if TYPE_CHECKING:  # the simulator (numba) loads only for the stages that simulate
@@ -29,7 +29,6 @@ if TYPE_CHECKING:  # the simulator (numba) loads only for the stages that simula
 
 SECTIONS = ("collect", "decode", "dynamics", "policy", "evaluate")  #: the top-level keys of ``params.yaml``
 COLLECT_FORMATS = ("blf", "asc", "log", "trc", "csv")  #: log formats the collect stage writes
-DEVICES = "auto, cpu, cuda or cuda:N"
 
 
 def load_params(path: str | Path = "params.yaml") -> dict[str, Any]:
@@ -131,56 +130,6 @@ def decode_config(params: dict, source: str = "params") -> DecodeConfig:
         problems.append(f"decode.brake_off_n = {cfg.params.brake_off_n:g}: must be at most brake_on_n "
                         f"({cfg.params.brake_on_n:g}): a press is released below it")
     _raise(source, problems)
-    return cfg
-
-
-@dataclasses.dataclass(frozen=True)
-class DynamicsConfig:
-    """The ``train_dynamics`` stage: architecture, training and the baselines."""
-
-    h: int = param(20, ge=2)  #: stacked observations
-    hidden: int = param(128, ge=1)  #: GRU width per module
-    fc: tuple[int, ...] = param((128, 128), ge=1, min_len=1)  #: head layer widths
-    dropout: float = param(0.1, ge=0.0, lt=1.0)
-    latent: int = param(0, ge=0)  #: per-episode latent size (0: none; ``pipeline/dynamics/model.py``)
-    #: ``gru`` (the paper's four GRU modules) or ``physics`` (``pipeline/dynamics/physics.py``)
-    graph: str = param("gru", choices=tuple(GRAPHS))
-    substeps: int = param(5, ge=1)  #: ``physics`` only: sub-steps of the braking equations per 20 ms step
-    sensor_lag: bool = False  #: ``physics`` only: the speed sensors read late; the roll-out carries the car's speeds
-    #: ``physics`` only: ``run`` (a free friction level per recorded run, one tyre shape) or ``surface`` (one world
-    #: and tyre shape per recorded surface, each run within ``world_spread`` of it; ``pipeline/dynamics/worlds.py``)
-    worlds: str = param("run", choices=WORLD_MODES)
-    world_spread: float = param(0.1, gt=0.0, le=1.0)  #: ``surface`` worlds: a run within this share of its road
-    pitch: bool = False  #: ``physics`` only: the load transfer follows the body's pitch, the accelerometer tilts
-    valve_delay: bool = False  #: ``physics`` only: a valve code acts a fitted share of a step late
-    train: Any = None  # TrainParams
-    baselines: bool = True
-    ensemble_members: int = param(7, ge=1)
-    ensemble_epochs: int = param(30, ge=1)
-    ensemble_lr: float = param(1e-3, gt=0.0)
-    device: str = param("auto", pattern=DEVICE, describe=DEVICES)  #: auto = CUDA when available
-    threads: int = param(2, ge=1)  #: CPU threads for torch
-    plots: int = param(6, ge=0)  #: validation episodes drawn
-
-    def resolved_device(self) -> str:
-        import torch
-
-        if self.device == "auto":
-            return "cuda" if torch.cuda.is_available() else "cpu"
-        return self.device
-
-
-def dynamics_config(params: dict, source: str = "params") -> DynamicsConfig:
-    """Validated ``dynamics`` section."""
-    from pipeline.dynamics.train import TrainParams
-
-    sec, problems = values_of(params, "dynamics")
-    (tp, kw), errs = split(sec, "dynamics", [(TrainParams, ()), (DynamicsConfig, ("train",))])
-    _raise(source, problems + errs)
-    cfg = DynamicsConfig(**kw, train=TrainParams(**tp))
-    if cfg.graph == "physics" and cfg.latent:
-        _raise(source, [f"dynamics.latent = {cfg.latent}: must be 0 with graph: physics (the physics graph draws "
-                        "recorded worlds)"])
     return cfg
 
 

@@ -29,6 +29,7 @@ from typing import Any
 
 RULE = "reinvbc.rule"  #: the dataclass field metadata key of a :class:`Rule`
 DEVICE = r"auto|cpu|cuda(:\d+)?"  #: a torch device a stage may be told to use
+DEVICES = "auto, cpu, cuda or cuda:N"  #: ``DEVICE`` in words
 FOLDER_NAME = r"[^./\\][^/\\]*"  #: a folder name, not a path
 
 

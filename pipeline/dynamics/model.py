@@ -81,7 +81,8 @@ class DynamicsModel(nn.Module):
         self.nets = nn.ModuleDict({n.name: ModuleNet(n, cfg) for n in self.order if not n.physics})
         if cfg.physics:
             self.physics = BrakingPhysics(len(cfg.worlds), cfg.substeps, cfg.sensor_lag, cfg.world_mode,
-                                          cfg.surfaces, cfg.world_spread, cfg.pitch, cfg.valve_delay)
+                                          cfg.surfaces, cfg.world_spread, cfg.pitch, cfg.valve_delay, cfg.known,
+                                          cfg.coupled, cfg.planar)
         if cfg.latent:
             self.prior = SequenceGaussian(len(OBS_CHANNELS), cfg)
             self.posterior = SequenceGaussian(len(OBS_CHANNELS) + N_VALVE_CODES * len(WHEELS) + 1, cfg)
@@ -114,7 +115,7 @@ class DynamicsModel(nn.Module):
         state = {name: net.gru(x[..., net.hist_idx])[1][0] for name, net in self.nets.items()}
         if self.cfg.physics:
             state["world"] = self.physics.draw(len(window), generator, window.device)
-            if self.cfg.sensor_lag or self.cfg.pitch:
+            if self.cfg.sensor_lag or self.cfg.pitch or self.cfg.planar:
                 state["truth"] = self.physics.initial_truth(window)
             if self.cfg.valve_delay:  # the code before the window's end: no control unless the caller sets it
                 state["u_prev"] = torch.full((len(window), len(WHEELS)), int(Valve.NO_CONTROL), device=window.device)

@@ -26,6 +26,9 @@ class ModelConfig:
     world_spread: float = 0.1  #: ``surface`` worlds: a run's level within this share of its surface's
     pitch: bool = False  #: a physics graph's load transfer follows the body's pitch (a state of the roll-out)
     valve_delay: bool = False  #: a physics graph's valve codes act a fitted share of a step late
+    known: tuple[float, ...] = ()  #: a physics graph's gains from the car's data sheet (``datasheet.KEYS``; (): fitted)
+    coupled: bool = False  #: a physics graph's body brakes with the tyre force at the wheels' new speeds
+    planar: bool = False  #: a physics graph's body moves in the plane: it slides and spins (``planar.py``)
 
     @property
     def physics(self) -> bool:
@@ -44,7 +47,8 @@ class ModelConfig:
         return cls(d["h"], d["hidden"], tuple(d["fc"]), d["dropout"], graph, d.get("latent", 0),
                    tuple(d.get("worlds", ())), d.get("substeps", 5), tuple(d.get("surfaces", ())),
                    d.get("sensor_lag", False), d.get("world_mode", "run"), d.get("world_spread", 0.1),
-                   d.get("pitch", False), d.get("valve_delay", False))
+                   d.get("pitch", False), d.get("valve_delay", False), tuple(d.get("known", ())),
+                   d.get("coupled", False), d.get("planar", False))
 
 
 def _equations(node: dict) -> str:

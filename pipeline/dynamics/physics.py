@@ -2,27 +2,9 @@
 with what the data must tell learned — the tyre's force–slip curve and friction level, the brake and tyre gains,
 the load transfer, the resistance (issue "A learned model that is right in closed loop from the brake onset").
 
-Per wheel ``i`` (speeds in m/s inside, contract units outside), with slip ``s_i = (v - w_i) / max(v, V_MIN)`` and
-the normalised tyre force ``f_i = psi_i mu_i(s_i)`` (``psi_i`` the wheel's share of the car's weight):
+The chassis equations (wheels, body, loads, accelerometer, yaw) are ``chassis.py``; the hydraulics'
+``hydraulics.py``. Here: what they are fitted with, or known from the car's data sheet (``datasheet.py``):
 
-- tyre: ``mu_i(s) = mu_side sign(s) [1 - exp(-a |s|) - b |s|]`` (Burckhardt's curve, ``|s| <= 1``), its peak
-  ``mu_side`` and its shape ``a, b`` per side of the car (left, right: split friction) per *world*
-  (``worlds.py``: one shape for all worlds, or one per recorded surface);
-- body: ``dv/dt = -g sum_i f_i - c_0 - c_2 v^2`` (rolling resistance and drag: released brakes cannot
-  decelerate the car any further);
-- wheel: ``dw_i/dt = K_axle f_i - B_axle p_i + D_axle f_acc``, integrated semi-implicitly in the tyre's slip
-  stiffness over ``substeps`` sub-steps of the 20 ms control step (pressure interpolated linearly), and floored
-  at 0 (a brake holds a locked wheel, it cannot turn it backwards): a locked wheel slides at ``mu(1)``, below the
-  peak;
-- load: the front axle carries ``psi_f = psi_f0 + lambda (-a_x / g)`` (pitch under braking), split evenly by side;
-  with ``pitch`` the load follows the body instead, ``a_x`` replaced by the suspension's response ``x`` to it, a
-  damped second-order ``x'' = wn^2 (dv/dt - x) - 2 zeta wn x'`` carried by the roll-out (the car pitches late
-  and overshoots: rear loads 20-36 % off the instantaneous formula in ABS cycles, ``bench/RESULTS.md``);
-- ``ax``, the accelerometer, reads ``dv/dt`` at the end of the step plus a learned offset; with ``pitch`` also
-  gravity through the pitch angle, ``kappa x`` (the body-fixed sensor tilts with the car);
-- yaw: ``dr/dt = k_y (f_left - f_right) - (k_d / v) (r - k_s v steer)``: the yaw moment of the brake forces (left
-  wheels braking harder turn the car left) against the tyres' yaw damping, which pulls the yaw rate to the
-  steering's kinematic one and weakens with speed;
 - hydraulics (the pressure node): ``hydraulics.py``, rates per axle; with ``valve_delay`` a code acts a fitted
   share (up to one step) of its step late, the previous code holding for that share (the valve's switching, the
   bus and the resampling put a code's effect 5-25 ms after its sample).
@@ -49,47 +31,44 @@ from torch import nn
 from pipeline.contract import (
     DT_CONTROL,
     KMH_PER_MS,
-    OBS_CHANNELS,
     PRESSURE_CHANNELS,
-    WHEEL_SPEED_CHANNELS,
-    G,
 )
-from pipeline.dynamics import hydraulics
+from pipeline.dynamics import chassis, hydraulics
+from pipeline.dynamics.chassis import AXLE, CORNER0, I_AX, I_AY, I_FB, I_P, I_V, I_W, I_YAW, SIDE
+from pipeline.dynamics.datasheet import KEYS
 from pipeline.dynamics.graph import PHYSICS_PREDICTS as PREDICTS
 from pipeline.dynamics.hydraulics import HYD_INIT
 from pipeline.dynamics.worlds import LOG_RANGE, WorldTable
 from pipeline.dynamics.worlds import gain as _gain
 
 EQUATIONS = ("hydraulics", "chassis")  #: the graph nodes these equations can compute (``graph.Node.physics``)
-V_MIN = 1.0  #: m/s: below this the slip is taken relative to 1 m/s (the slip of a standing car is undefined)
-I_V, I_AX, I_FACC, I_FB, I_YAW, I_STEER = (OBS_CHANNELS.index(c) for c in ("v", "ax", "f_acc", "f_brake",
-                                                                          "yaw_rate", "steer"))
-I_W = [OBS_CHANNELS.index(c) for c in WHEEL_SPEED_CHANNELS]
-I_P = [OBS_CHANNELS.index(c) for c in PRESSURE_CHANNELS]
-AXLE = torch.tensor([0, 0, 1, 1])  #: fl, fr, rl, rr -> front, rear
-SIDE = torch.tensor([0, 1, 0, 1])  #: fl, fr, rl, rr -> left, right
 #: starting values of the car's gains (generic C-segment car; every one is fitted): tyre-to-wheel gain r^2 m g / J
 #: (m/s² per unit of normalised force), brake gain r k / J (m/s² per MPa), drive gain (m/s² per N of pedal force)
 INIT = {"k": (1000.0, 1000.0), "b": (50.0, 50.0), "d": (1.0, 0.1), "psi_f0": 0.55, "transfer": 0.1, "c0": 0.1,
         "c2": 4e-4, "yaw": (2.0, 20.0, 1 / (15.5 * 2.68))}  # yaw: k_y (rad/s² per g), k_d (m/s²), k_s (1/m)
 PSI_LOGIT0 = math.log(INIT["psi_f0"] / (1.0 - INIT["psi_f0"]))  #: the front share's starting logit
-FRONT_SHARE = (0.2, 0.8)  #: bounds of the front axle's share of the weight (saved models keep them)
-FRONT_SHARE_PITCH = (0.1, 0.95)  #: with ``pitch``: a C-segment car carries ~0.84 on its front axle at 1 g
 #: starting values of the body's pitch (fitted): natural frequency (Hz), damping ratio, accelerometer gravity gain
 PITCH_INIT = (1.5, 0.5, 0.04)
 LAG_CHANNELS = [0, 1, 1, 1, 1]  #: the truth state's columns (v, w_fl..w_rr) -> their lag (ground speed, wheels)
-__all__ = ["LOG_RANGE", "BrakingPhysics"]
+__all__ = ["CORNER0", "LOG_RANGE", "BrakingPhysics"]
 
 
 class BrakingPhysics(WorldTable):
     """The physics node: ``worlds`` fitted worlds (one per training episode; ``mode``, ``surfaces`` and ``spread``
-    as in ``worlds.py``), ``substeps`` per control step."""
+    as in ``worlds.py``), ``substeps`` per control step; ``known``: the car's data-sheet gains (``datasheet.py``),
+    which are then not fitted; ``coupled``: the body brakes with the tyre force at the wheels' new speeds."""
 
     def __init__(self, worlds: int, substeps: int = 5, sensor_lag: bool = False, mode: str = "run",
                  surfaces: tuple[str, ...] = (), spread: float = 0.1, pitch: bool = False,
-                 valve_delay: bool = False) -> None:
+                 valve_delay: bool = False, known: tuple[float, ...] = (), coupled: bool = False,
+                 planar: bool = False) -> None:
         super().__init__(worlds, mode, surfaces, spread)
-        self.substeps = substeps
+        self.substeps, self.coupled, self.planar, self.sheet = substeps, coupled, planar, bool(known)
+        if planar and len(known) < len(KEYS):
+            raise ValueError("a car in the plane (dynamics.planar) needs its data sheet (dynamics.car)")
+        if planar:  # the tyre's cornering stiffness relative to its longitudinal one: log multiple of CORNER0
+            self.log_corner = nn.Parameter(torch.zeros(()))
+            self.register_buffer("geo", torch.tensor(known[8:]), persistent=False)
         self.sensor_lag, self.pitch, self.valve_delay = sensor_lag, pitch, valve_delay
         if pitch:  # log multiples of PITCH_INIT
             self.log_pitch = nn.Parameter(torch.zeros(3))
@@ -116,6 +95,14 @@ class BrakingPhysics(WorldTable):
         self.register_buffer("d0", torch.tensor(INIT["d"]), persistent=False)
         self.register_buffer("c00", torch.tensor((INIT["c0"], INIT["c2"])), persistent=False)
         self.register_buffer("yaw0", torch.tensor(INIT["yaw"]), persistent=False)
+        self.register_buffer("psi0", torch.tensor((PSI_LOGIT0, INIT["transfer"])), persistent=False)
+        if known:  # the car's data sheet (``datasheet.py``): these gains are known, not fitted
+            kf, kr, bf, br, share, transfer, c0, c2 = known[:8]
+            for buf, val in ((self.k0, (kf, kr)), (self.b0, (bf, br)), (self.c00, (c0, c2)),
+                             (self.psi0, (math.log(share / (1.0 - share)), transfer))):
+                buf.copy_(torch.tensor(val))
+            for q in (self.log_k, self.log_b, self.log_c, self.psi_raw):
+                q.requires_grad_(False)
 
     # --- the sensors ---------------------------------------------------------------------------------------
     def lags(self) -> torch.Tensor:
@@ -123,22 +110,26 @@ class BrakingPhysics(WorldTable):
         return torch.sigmoid(self.lag_raw) if self.sensor_lag else self.log_c.new_zeros(2)
 
     def initial_truth(self, window: torch.Tensor) -> torch.Tensor:
-        """The car's own speeds ``(B, 5)`` (v, w_fl..w_rr; m/s) at the end of a window ``(B, h, 18)`` of readings
-        (contract units) that lag by ``lags``: the last reading moved on by its lag times the last change; with
-        ``pitch`` then the suspension's state ``(x, x')`` (m/s², m/s³): its response run over the window's
-        accelerometer readings."""
+        """The car's own state ``(B, 5 + 2 pitch + 2 planar)`` at the end of a window ``(B, h, 18)`` of readings
+        (contract units) that lag by ``lags``: its speeds (v, w_fl..w_rr; m/s), the last reading moved on by its lag
+        times the last change; with ``pitch`` then the suspension's state ``(x, x')`` (m/s², m/s³): its response
+        run over the window's accelerometer readings; with ``planar`` then the lateral speed (m/s), ``a_y - v r``
+        summed over the window from 0, and the lateral acceleration (m/s², the last reading)."""
         cols = [I_V, *I_W]
         last, prev = window[:, -1, cols], window[:, -2, cols]
-        speeds = (last + self.lags()[LAG_CHANNELS] * (last - prev)).clamp_min(0.0) / KMH_PER_MS
-        if not self.pitch:
-            return speeds
-        wn, zeta, kappa = self.pitch_gains()
-        ax = (window[:, :, I_AX] - self.ax_offset) / (1.0 + kappa)
-        x, rate = ax[:, 0], torch.zeros_like(ax[:, 0])
-        for t in range(1, window.shape[1]):  # with the roll-out's sub-steps: as stable as the roll-out
-            for _ in range(self.substeps):
-                x, rate = self._suspension(x, rate, ax[:, t], wn, zeta, DT_CONTROL / self.substeps)
-        return torch.cat([speeds, x[:, None], rate[:, None]], 1)
+        state = [(last + self.lags()[LAG_CHANNELS] * (last - prev)).clamp_min(0.0) / KMH_PER_MS]
+        if self.pitch:
+            wn, zeta, kappa = self.pitch_gains()
+            ax = (window[:, :, I_AX] - self.ax_offset) / (1.0 + kappa)
+            x, rate = ax[:, 0], torch.zeros_like(ax[:, 0])
+            for t in range(1, window.shape[1]):  # with the roll-out's sub-steps: as stable as the roll-out
+                for _ in range(self.substeps):
+                    x, rate = self._suspension(x, rate, ax[:, t], wn, zeta, DT_CONTROL / self.substeps)
+            state += [x[:, None], rate[:, None]]
+        if self.planar:  # the lateral speed from the window's accelerometer and yaw rate, 0 at its start; ay
+            side = window[:, :-1, I_AY] - window[:, :-1, I_V] / KMH_PER_MS * window[:, :-1, I_YAW]
+            state += [DT_CONTROL * side.sum(1, keepdim=True), window[:, -1, [I_AY]]]
+        return torch.cat(state, 1)
 
     def pitch_gains(self) -> torch.Tensor:
         """The body's pitch ``(wn (rad/s), zeta, kappa)``: natural frequency, damping ratio, accelerometer gain."""
@@ -165,61 +156,8 @@ class BrakingPhysics(WorldTable):
 
     def forward(self, obs: torch.Tensor, nxt: torch.Tensor, world: torch.Tensor, truth: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``PREDICTS`` at t+1 ``(B, 7)`` (contract units) from the observation at t ``obs (B, 18)``, the
-        pressures and driver inputs already known at t+1 in ``nxt (B, 18)`` and the episodes' world rows ``(B, 6)``;
-        and the car's own speeds at t+1 ``(B, 5)`` (m/s). ``truth (B, 5)`` gives them at t (``sensor_lag``);
-        None: the readings at t are taken as the car's."""
-        axle = AXLE.to(obs.device)
-        k, bgain, d = ((start * _gain(q))[axle] for start, q in ((self.k0, self.log_k), (self.b0, self.log_b),
-                                                                    (self.d0, self.log_d)))
-        c0, c2 = self.c00 * _gain(self.log_c)
-        psi_f0 = torch.sigmoid(self.psi_raw[0] + PSI_LOGIT0)
-        transfer = INIT["transfer"] * _gain(self.psi_raw[1])
-        k_y, k_d, k_s = self.yaw0 * _gain(self.log_yaw)
-        pitched = self.pitch
-        bounds = FRONT_SHARE_PITCH if pitched else FRONT_SHARE
-        if pitched and (truth is None or truth.shape[1] != 7):
-            raise ValueError("a pitching model's chassis needs the carried state of 7 columns (initial_truth)")
-        if pitched:
-            wn, zeta, kappa = self.pitch_gains()
-            load_ax, load_rate = truth[:, 5], truth[:, 6]
-        if truth is None:
-            v, w = obs[:, I_V] / KMH_PER_MS, obs[:, I_W] / KMH_PER_MS
-        else:
-            v, w = truth[:, 0], truth[:, 1:5]
-        v_then, w_then = v, w
-        ax, r = obs[:, I_AX], obs[:, I_YAW]
-        p0, p1, f_acc = obs[:, I_P], nxt[:, I_P], nxt[:, [I_FACC]]
-        steer = nxt[:, I_STEER].clone()  # nxt is written further on
-        left = (SIDE == 0).to(obs.device)
-        dt = DT_CONTROL / self.substeps
-        dv = torch.zeros_like(v)
-        for j in range(self.substeps):
-            p = p0 + (p1 - p0) * (j + 1) / self.substeps
-            front = (psi_f0 + transfer * (-(load_ax if pitched else ax) / G)).clamp(*bounds)
-            psi = torch.stack([front, front, 1 - front, 1 - front], 1) / 2
-            ref = v.clamp_min(V_MIN)[:, None]
-            s = (v[:, None] - w) / ref
-            mu, slope = self.tyre(s, world)
-            f = psi * mu
-            dv = -G * f.sum(1) - torch.where(v > 0, c0 + c2 * v * v, torch.zeros_like(v))
-            dw = k * f - bgain * p + d * f_acc
-            stiff = k * psi * slope / ref  # -d(dw/dt)/dw: the tyre pulls the wheel back to the car's speed
-            w = (w + dt * dw / (1.0 + dt * stiff)).clamp_min(0.0)
-            damp = k_d / ref[:, 0]  # 1/s, implicit: the damping is stiff at low speed
-            moment = k_y * (f[:, left].sum(1) - f[:, ~left].sum(1))
-            r = (r + dt * (moment + damp * k_s * v * steer)) / (1.0 + dt * damp)
-            v = (v + dt * dv).clamp_min(0.0)
-            ax = dv
-            if pitched:
-                load_ax, load_rate = self._suspension(load_ax, load_rate, dv, wn, zeta, dt)
-        lag_v, lag_w = self.lags()
-        v_read, w_read = (1 - lag_v) * v + lag_v * v_then, (1 - lag_w) * w + lag_w * w_then
-        ax_read, state = dv + self.ax_offset, [v[:, None], w]
-        if pitched:
-            ax_read, state = ax_read + kappa * load_ax, [*state, load_ax[:, None], load_rate[:, None]]
-        return (torch.cat([w_read * KMH_PER_MS, (v_read * KMH_PER_MS)[:, None], ax_read[:, None], r[:, None]], 1),
-                torch.cat(state, 1))
+        """One control step of the chassis (``chassis.step``)."""
+        return chassis.step(self, obs, nxt, world, truth)
 
     def equation(self, name: str, obs: torch.Tensor, nxt: torch.Tensor, u: torch.Tensor, world: torch.Tensor | None,
                  truth: torch.Tensor | None = None, u_prev: torch.Tensor | None = None

@@ -39,6 +39,17 @@ class VehicleParams:
     susp_damping: float = 0.5  #: damping ratio
     engine_torque_per_n: float = 12.0  #: drive torque per accelerator pedal force (N m / N)
 
+    def data_sheet(self) -> dict[str, float | list[float]]:
+        """The car's data sheet as ``params.yaml``'s ``dynamics.car`` takes it (``pipeline/dynamics/datasheet.py``):
+        what its maker would tell a braking engineer, one wheel per axle (front, rear)."""
+        return {"mass_kg": self.mass, "wheelbase_m": self.wheelbase_m, "cg_to_front_m": self.cg_to_front,
+                "cg_height_m": self.cg_height, "rolling_radius_m": self.rolling_radius,
+                "wheel_inertia_kgm2": [self.wheel_inertia[0], self.wheel_inertia[2]],
+                "brake_gain_nm_per_mpa": [self.brake_gain[0], self.brake_gain[2]],
+                "drag_area_m2": self.drag_area, "rolling_resistance": self.rolling_resistance,
+                "track_m": self.track, "yaw_inertia_kgm2": self.yaw_inertia, "steering_ratio": self.steering_ratio,
+                "front_roll_share": self.front_roll_share}
+
     @property
     def cg_to_rear(self) -> float:
         return self.wheelbase_m - self.cg_to_front

@@ -68,7 +68,8 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, GRAPHS[cfg.graph], cfg.latent,
                        tuple(train_eps.ids) if physics else (), cfg.substeps,
                        tuple(surfaces) if physics else (), physics and cfg.sensor_lag, cfg.worlds,
-                       cfg.world_spread, physics and cfg.pitch, physics and cfg.valve_delay)
+                       cfg.world_spread, physics and cfg.pitch, physics and cfg.valve_delay, cfg.known_gains(),
+                       physics and cfg.coupled, physics and cfg.planar)
     gru = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)  # the paper's graph (baselines)
     digest = dataset_digest(manifest)
 
