@@ -21,19 +21,13 @@ from pipeline.dataset import read_manifest
 from pipeline.dynamics import checkpoint
 from pipeline.dynamics.closed_loop import by_controller, loop_error
 from pipeline.dynamics.data import Normaliser, load_split
-from pipeline.dynamics.datasheet import DataSheet
 from pipeline.dynamics.graph import PHYSICS_GRAPH
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.physics import CORNER0
 from pipeline.dynamics.train import TrainParams, train
 from pipeline.dynamics.validate import metrics, rollout
 from pipeline.dynamics.worlds import gain
-from pipeline.sim.params import VehicleParams
-
-
-def test_car_sheet() -> DataSheet:
-    """The simulated test car's data sheet (what its maker would publish)."""
-    return DataSheet.from_mapping(VehicleParams().data_sheet())
+from pipeline.evaluate.rung import car_sheet
 
 
 def main() -> None:
@@ -65,7 +59,7 @@ def main() -> None:
     cfg = ModelConfig(20, 128, (128, 128), 0.1, PHYSICS_GRAPH, worlds=tuple(tr.ids), substeps=a.substeps,
                       surfaces=tuple(man.loc[e, "surface"] for e in tr.ids), sensor_lag=a.sensor_lag,
                       world_mode=a.worlds, world_spread=a.world_spread, pitch=a.pitch, valve_delay=a.valve_delay,
-                      known=test_car_sheet().gains() if a.car else (), coupled=a.coupled, planar=a.planar)
+                      known=car_sheet().gains() if a.car else (), coupled=a.coupled, planar=a.planar)
     p = TrainParams(epochs=a.epochs, batch=128, lr=1e-3, m=64, curriculum=0.4, grad_clip=1.0, eval_every=3,
                     patience=4, seed=a.seed)
     p = dataclasses.replace(p, select=a.select)

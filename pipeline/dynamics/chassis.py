@@ -79,7 +79,6 @@ def step(ph: BrakingPhysics, obs: torch.Tensor, nxt: torch.Tensor, world: torch.
     c0, c2 = ph.c00 * gain(ph.log_c)
     psi_f0 = torch.sigmoid(ph.psi_raw[0] + ph.psi0[0])
     transfer = ph.psi0[1] * gain(ph.psi_raw[1])
-    k_y, k_d, k_s = ph.yaw0 * gain(ph.log_yaw)
     pitched, flat = ph.pitch, ph.planar
     bounds = FRONT_SHARE_PITCH if pitched or ph.sheet else FRONT_SHARE  # a sheet's car carries 0.82 at 1 g
     if (pitched or flat) and (truth is None or truth.shape[1] != 5 + 2 * pitched + 2 * flat):
@@ -89,10 +88,10 @@ def step(ph: BrakingPhysics, obs: torch.Tensor, nxt: torch.Tensor, world: torch.
         wn, zeta, kappa = ph.pitch_gains()
         load_ax, load_rate = truth[:, 5], truth[:, 6]
     if flat:
-        x_f, x_r, half, yaw_gain, ratio, roll, roll_f = ph.geo
-        px, py = torch.stack([x_f, x_f, x_r, x_r]), torch.stack([half, -half, half, -half])
+        px, py, (yaw_gain, ratio) = ph.wheel_x, ph.wheel_y, ph.plane
         corner, vy, ay = CORNER0 * gain(ph.log_corner), truth[:, -2], truth[:, -1]
-        lateral = torch.stack([-roll_f, roll_f, roll_f - 1, 1 - roll_f]) * roll
+    else:  # the yaw equation of a car that stays on its line
+        k_y, k_d, k_s = ph.yaw0 * gain(ph.log_yaw)
     if truth is None:
         v, w = obs[:, I_V] / KMH_PER_MS, obs[:, I_W] / KMH_PER_MS
     else:
@@ -109,7 +108,7 @@ def step(ph: BrakingPhysics, obs: torch.Tensor, nxt: torch.Tensor, world: torch.
         front = (psi_f0 + transfer * (-(load_ax if pitched else ax) / G)).clamp(*bounds)
         psi = torch.stack([front, front, 1 - front, 1 - front], 1) / 2
         if flat:  # the lateral load transfer, then the slips in the plane (``planar.py``)
-            psi = (psi + lateral * (ay / G)[:, None]).clamp_min(0.01)
+            psi = (psi + ph.roll_shift * (ay / G)[:, None]).clamp_min(0.01)
             vxw, vyw, cd, sd = planar.wheel_frame(v, vy, r, steer / ratio, px, py)
             along, sideways, ref = vxw, corner * vyw, vxw.clamp_min(V_MIN)
         else:

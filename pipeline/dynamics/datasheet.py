@@ -31,6 +31,7 @@ RHO_AIR = 1.2  #: kg/m³
 #: ``DataSheet.gains``: the longitudinal gains, then the plane's geometry (``planar.py``)
 KEYS = ("k_front", "k_rear", "b_front", "b_rear", "front_share", "transfer", "c0", "c2",
         "x_front", "x_rear", "half_track", "yaw_gain", "steering_ratio", "roll_transfer", "roll_front")
+LONGITUDINAL = 8  #: ``KEYS[:LONGITUDINAL]`` are the longitudinal gains, the rest the plane's geometry
 
 
 @dataclass(frozen=True)

@@ -35,9 +35,10 @@ from pipeline.contract import (
 )
 from pipeline.dynamics import chassis, hydraulics
 from pipeline.dynamics.chassis import AXLE, CORNER0, I_AX, I_AY, I_FB, I_P, I_V, I_W, I_YAW, SIDE
-from pipeline.dynamics.datasheet import KEYS
+from pipeline.dynamics.datasheet import KEYS, LONGITUDINAL
 from pipeline.dynamics.graph import PHYSICS_PREDICTS as PREDICTS
 from pipeline.dynamics.hydraulics import HYD_INIT
+from pipeline.dynamics.planar import geometry as plane_geometry
 from pipeline.dynamics.worlds import LOG_RANGE, WorldTable
 from pipeline.dynamics.worlds import gain as _gain
 
@@ -68,7 +69,8 @@ class BrakingPhysics(WorldTable):
             raise ValueError("a car in the plane (dynamics.planar) needs its data sheet (dynamics.car)")
         if planar:  # the tyre's cornering stiffness relative to its longitudinal one: log multiple of CORNER0
             self.log_corner = nn.Parameter(torch.zeros(()))
-            self.register_buffer("geo", torch.tensor(known[8:]), persistent=False)
+            for name, value in plane_geometry(*known[LONGITUDINAL:]).items():
+                self.register_buffer(name, value, persistent=False)
         self.sensor_lag, self.pitch, self.valve_delay = sensor_lag, pitch, valve_delay
         if pitch:  # log multiples of PITCH_INIT
             self.log_pitch = nn.Parameter(torch.zeros(3))
@@ -97,7 +99,7 @@ class BrakingPhysics(WorldTable):
         self.register_buffer("yaw0", torch.tensor(INIT["yaw"]), persistent=False)
         self.register_buffer("psi0", torch.tensor((PSI_LOGIT0, INIT["transfer"])), persistent=False)
         if known:  # the car's data sheet (``datasheet.py``): these gains are known, not fitted
-            kf, kr, bf, br, share, transfer, c0, c2 = known[:8]
+            kf, kr, bf, br, share, transfer, c0, c2 = known[:LONGITUDINAL]
             for buf, val in ((self.k0, (kf, kr)), (self.b0, (bf, br)), (self.c00, (c0, c2)),
                              (self.psi0, (math.log(share / (1.0 - share)), transfer))):
                 buf.copy_(torch.tensor(val))

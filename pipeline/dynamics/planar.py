@@ -22,6 +22,19 @@ from pipeline.contract import G
 FRONT = torch.tensor([1.0, 1.0, 0.0, 0.0])  #: fl, fr, rl, rr: steered
 
 
+def geometry(x_front: float, x_rear: float, half_track: float, yaw_gain: float, steering_ratio: float,
+             roll_transfer: float, roll_front: float) -> dict[str, torch.Tensor]:
+    """The plane's constants from the data sheet's geometry (``datasheet.KEYS[LONGITUDINAL:]``): the wheels'
+    positions ``x, y (4,)`` (m), each wheel's share of the weight gained per g of lateral acceleration
+    ``roll_shift (4,)`` (left wheels lose it when the car accelerates to the left), ``yaw_gain`` and the
+    ``steering_ratio``."""
+    t = lambda *v: torch.tensor(v, dtype=torch.float32)  # noqa: E731
+    return {"wheel_x": t(x_front, x_front, x_rear, x_rear), "wheel_y": t(half_track, -half_track, half_track,
+                                                                          -half_track),
+            "roll_shift": t(-roll_front, roll_front, roll_front - 1, 1 - roll_front) * roll_transfer,
+            "plane": t(yaw_gain, steering_ratio)}
+
+
 def wheel_frame(v: torch.Tensor, vy: torch.Tensor, r: torch.Tensor, delta: torch.Tensor, x: torch.Tensor,
                 y: torch.Tensor) -> tuple[torch.Tensor, ...]:
     """The contact points' speeds along and across each wheel ``(B, 4)`` (m/s) from the body's ``v, vy, r (B,)``

@@ -24,11 +24,16 @@ I = {c: OBS_CHANNELS.index(c) for c in OBS_CHANNELS}
 V_STOP_KMH = 1.0
 
 
+def car_sheet() -> DataSheet:
+    """The simulated test car's data sheet (what its maker would publish)."""
+    return DataSheet.from_mapping(VehicleParams().data_sheet())
+
+
 def true_graph(substeps: int, pitch: bool, coupled: bool, planar: bool) -> BrakingPhysics:
     """A physics graph with the simulated car's parameters where the graph has them."""
     car = VehicleParams()
     ph = BrakingPhysics(worlds=1, substeps=substeps, pitch=pitch, coupled=coupled, planar=planar,
-                        known=DataSheet.from_mapping(car.data_sheet()).gains())
+                        known=car_sheet().gains())
     if planar:
         with torch.no_grad():
             ph.log_corner.fill_(math.log(car.cornering_scale / CORNER0))
