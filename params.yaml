@@ -55,6 +55,8 @@ dynamics:
   car: null                    # physics graph only: the car's data sheet (known wheel, brake, load, resistance gains; docs/can.md)
   coupled: false               # physics graph only: the body brakes with the tyre force after the wheels' sub-step (bench/RESULTS.md)
   planar: false                # physics graph only, with car: the body slides and spins in the plane (bench/RESULTS.md)
+  materials: null              # surface worlds only: a surface's road materials per side, e.g. {split: [high, low]} (bench/RESULTS.md)
+  timing: null                 # physics graph only: where the fitted lags start, ms after the pressure readings, e.g. {ground_speed_ms: 15.5, wheels_ms: 5.5, valve_ms: 18.5}
   kl_weight: 30.0              # latent only: weight of its KL term (1 = the ELBO)
   epochs: 30                   # paper profile: 1000
   batch: 128

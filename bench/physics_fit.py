@@ -4,7 +4,8 @@ world. The recipe is the default profile's (``m = 64``, 30 epochs, seed 11); the
 open-loop error on the validation runs in the worlds' mean (the stage's ``train_dynamics`` fits a world to each
 validation run first). Then ``bench/model_closed_loop.py OUT`` and ``bench/tyre_identification.py OUT``.
 Usage: ``python bench/physics_fit.py OUT [--epochs 30] [--seed 11] [--sensor-lag] [--pitch] [--valve-delay]
-[--worlds surface] [--substeps 5] [--car] [--coupled] [--planar] [--decoded DIR]``.
+[--worlds surface] [--substeps 5] [--car] [--coupled] [--planar] [--materials split=high,low] [--timing 15.5 5.5 18.5]
+[--decoded DIR]``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pipeline.dataset import read_manifest
 from pipeline.dynamics import checkpoint
 from pipeline.dynamics.closed_loop import by_controller, loop_error
 from pipeline.dynamics.data import Normaliser, load_split
-from pipeline.dynamics.graph import PHYSICS_GRAPH
+from pipeline.dynamics.graph import graph_for
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.physics import CORNER0
 from pipeline.dynamics.train import TrainParams, train
@@ -47,6 +48,11 @@ def main() -> None:
                     help="the test car's data sheet gives the wheel, brake, load and resistance gains (dynamics.car)")
     ap.add_argument("--coupled", action="store_true", help="the body gets the wheels' implicit tyre force")
     ap.add_argument("--planar", action="store_true", help="the body moves in the plane (needs --car)")
+    ap.add_argument("--materials", nargs="*", default=[], metavar="SURFACE=LEFT,RIGHT",
+                    help="surface worlds built from road materials, e.g. split=high,low (dynamics.materials)")
+    ap.add_argument("--timing", type=float, nargs=3, metavar=("V_MS", "W_MS", "VALVE_MS"),
+                    help="where the fitted lags of the ground and wheel speeds and the valve delay start, ms after "
+                         "the pressure readings (dynamics.timing)")
     ap.add_argument("--decoded", default="data/decoded")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--select", choices=("open_loop", "closed_loop"), default="open_loop",
@@ -56,10 +62,13 @@ def main() -> None:
     tr, va = load_split(a.decoded, "train"), load_split(a.decoded, "val")
     norm = Normaliser.fit(tr)
     man = read_manifest(a.decoded).set_index("episode_id")
-    cfg = ModelConfig(20, 128, (128, 128), 0.1, PHYSICS_GRAPH, worlds=tuple(tr.ids), substeps=a.substeps,
+    cfg = ModelConfig(20, 128, (128, 128), 0.1, graph_for("physics", a.planar), worlds=tuple(tr.ids),
+                      substeps=a.substeps,
                       surfaces=tuple(man.loc[e, "surface"] for e in tr.ids), sensor_lag=a.sensor_lag,
                       world_mode=a.worlds, world_spread=a.world_spread, pitch=a.pitch, valve_delay=a.valve_delay,
-                      known=car_sheet().gains() if a.car else (), coupled=a.coupled, planar=a.planar)
+                      known=car_sheet().gains() if a.car else (), coupled=a.coupled, planar=a.planar,
+                      materials=tuple((m.split("=")[0], *m.split("=")[1].split(",")) for m in a.materials),
+                      timing=tuple(a.timing or ()))
     p = TrainParams(epochs=a.epochs, batch=128, lr=1e-3, m=64, curriculum=0.4, grad_clip=1.0, eval_every=3,
                     patience=4, seed=a.seed)
     p = dataclasses.replace(p, select=a.select)
@@ -91,7 +100,8 @@ def main() -> None:
     ph = model.physics
     with torch.no_grad():
         lag_v, lag_w = (20.0 * ph.lags()).tolist()
-        print(f"sensor lag: ground speed {lag_v:.1f} ms, wheels {lag_w:.1f} ms; valve delay {20.0 * ph.delay():.1f} ms")
+        print(f"sensor lag: ground speed {lag_v:.1f} ms, wheels {lag_w:.1f} ms; valve delay {20.0 * ph.delay():.1f} "
+              "ms")
         if ph.pitch:
             wn, zeta, kappa = ph.pitch_gains().tolist()
             print(f"pitch: {wn / 6.2832:.2f} Hz, damping {zeta:.2f}, accelerometer gain {kappa:.3f}")

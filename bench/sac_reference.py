@@ -12,7 +12,7 @@ Both runs mix ``recorded_share`` of each batch from the recorded braking steps, 
 simulator run; ``DIR/policy_model`` for the model run) and the curves as ``DIR/curves_<run>.csv``: a folder that
 ``reinvbc evaluate --policy DIR/policy`` and ``reinvbc simulate --policy DIR/policy`` take.
 Usage: ``python bench/sac_reference.py [--iterations 3000] [--eval-every 500] [--seed 3] [--out DIR]
-[--only simulator] [--set recorded_share=0]``.
+[--only simulator] [--set recorded_share=0] [--model data/dynamics]``.
 """
 
 from __future__ import annotations
@@ -59,6 +59,7 @@ def main() -> None:
                     help="which window DIR/policy is: best check score (sim.score) or best by the ABS bar on the "
                          "check (sim.bar: worst distance ratio to abs plus lock-up and deviation penalties)")
     ap.add_argument("--windows", action="store_true", help="also write every window's policy, DIR/windows_<run>/IT")
+    ap.add_argument("--model", default="data/dynamics", help="the dynamics model folder the model run trains in")
     a = ap.parse_args()
     if a.windows and not a.out:
         ap.error("--windows writes into --out DIR: give --out")
@@ -69,7 +70,7 @@ def main() -> None:
         params["policy"][key] = yaml.safe_load(value)
     cfg = policy_config(params)
     train = load_split("data/decoded", "train")
-    model = checkpoint.load("data/dynamics") if a.only != "simulator" else None
+    model = checkpoint.load(a.model) if a.only != "simulator" else None
     fit = Normaliser.fit(train)  # what the model normalises with (its training split)
     norm = {"obs_mean": fit.obs_mean, "obs_std": fit.obs_std}
     h = model.cfg.h if model else int(params["dynamics"]["h"])

@@ -68,10 +68,10 @@ def _tyre(ph: BrakingPhysics, world: torch.Tensor, w: torch.Tensor, along: torch
 
 def step(ph: BrakingPhysics, obs: torch.Tensor, nxt: torch.Tensor, world: torch.Tensor,
          truth: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """``PREDICTS`` at t+1 ``(B, 7)`` (contract units) from the observation at t ``obs (B, 18)``, the pressures and
-    driver inputs already known at t+1 in ``nxt (B, 18)`` and the episodes' world rows ``(B, 6)``; and the car's
-    own state at t+1 (m/s: v, the wheels; then the pitch's ``x, x'``, the lateral speed and acceleration where
-    carried).
+    """``PREDICTS`` at t+1 ``(B, 7)`` (with ``planar`` ``PLANAR_PREDICTS``, ``(B, 8)``; contract units) from the
+    observation at t ``obs (B, 18)``, the pressures and driver inputs already known at t+1 in ``nxt (B, 18)`` and
+    the episodes' world rows ``(B, 6)``; and the car's own state at t+1 (m/s: v, the wheels; then the pitch's
+    ``x, x'``, the lateral speed and acceleration where carried).
     ``truth`` gives it at t (``BrakingPhysics.initial_truth``); None: the readings at t are taken as the car's."""
     axle = AXLE.to(obs.device)
     k, bgain, d = ((start * gain(q))[axle] for start, q in ((ph.k0, ph.log_k), (ph.b0, ph.log_b),
@@ -142,6 +142,8 @@ def step(ph: BrakingPhysics, obs: torch.Tensor, nxt: torch.Tensor, world: torch.
         ax_read, state = ax_read + kappa * load_ax, [*state, load_ax[:, None], load_rate[:, None]]
     if flat:
         state += [vy[:, None], ay[:, None]]
-    return (torch.cat([w_read * KMH_PER_MS, (v_read * KMH_PER_MS)[:, None], ax_read[:, None], r[:, None]], 1),
-            torch.cat(state, 1))
+    pred = [w_read * KMH_PER_MS, (v_read * KMH_PER_MS)[:, None], ax_read[:, None], r[:, None]]
+    if flat:  # the accelerometer's lateral reading: the body's lateral acceleration (``graph.PLANAR_PREDICTS``)
+        pred.append(ay[:, None])
+    return torch.cat(pred, 1), torch.cat(state, 1)
 

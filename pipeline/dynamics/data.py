@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pipeline.contract import ACTION_CHANNELS, DYNAMIC_CHANNELS, OBS_CHANNELS
+from pipeline.contract import ACTION_CHANNELS, DT_CONTROL, DYNAMIC_CHANNELS, KMH_PER_MS, OBS_CHANNELS
 from pipeline.dataset import read_episode, read_manifest
+
+V_STAND_KMH = 1.0  #: km/h: a speed reading under this is a standing car (the contract's stop)
 
 
 @dataclass
@@ -74,12 +76,26 @@ class Normaliser:
                 "delta_std": self.delta_std}
 
 
+def lateral_speed(obs: torch.Tensor) -> torch.Tensor:
+    """The car's lateral speed ``(E, T)`` (m/s, positive left) from the episodes' start, where it drives straight
+    (0): ``v_y(t) = sum_{k < t} dt (a_y - v r)`` over the accelerometer and yaw-rate readings of ``obs (E, T, 18)``
+    (contract units), and 0 from when the car stands (speed under ``V_STAND_KMH``). On a straight the drift is the
+    readings' noise: 0.05 m/s² white gives ~0.01 m/s in 3 s (against the simulated car on split friction: within
+    0.15 m/s of its 1.4 m/s slide, ``tests/dynamics/test_planar.py``)."""
+    iv, iay, ir = (OBS_CHANNELS.index(c) for c in ("v", "ay", "yaw_rate"))
+    side = obs[..., iay] - obs[..., iv] / KMH_PER_MS * obs[..., ir]
+    vy = torch.nn.functional.pad(DT_CONTROL * side[:, :-1].cumsum(1), (1, 0))
+    stood = (obs[..., iv] < V_STAND_KMH).cummax(1).values  # a standing car does not slide (nor does the simulator's)
+    return torch.where(stood, torch.zeros_like(vy), vy)
+
+
 def sample_windows(eps: EpisodeSet, n: int, h: int, m: int, gen: torch.Generator, with_episode: bool = False
                    ) -> tuple[torch.Tensor, ...]:
     """``n`` training windows: ``h`` real observations up to t0, then ``m`` steps to predict.
 
     Returns ``obs (n, h + m, 18)``, ``u (n, h + m, 4)`` and ``valid (n, m)`` (False past the episode's end), and
-    with ``with_episode`` each window's episode index ``(n,)`` too (a physics model's world).
+    with ``with_episode`` each window's episode index ``(n,)`` and the car's lateral speed at the window's first
+    sample ``(n,)`` (m/s, :func:`lateral_speed`) too: a physics model's world and the state a window cannot show.
     """
     e = torch.randint(len(eps), (n,), generator=gen)
     last_start = (eps.length[e] - 2 - (h - 1)).clamp_min(0)
@@ -89,4 +105,6 @@ def sample_windows(eps: EpisodeSet, n: int, h: int, m: int, gen: torch.Generator
     obs = eps.obs[e[:, None], t]
     u = eps.u[e[:, None], t]
     valid = (t0[:, None] + torch.arange(1, m + 1)[None]) < eps.length[e][:, None]
-    return (obs, u, valid, e) if with_episode else (obs, u, valid)
+    if not with_episode:
+        return obs, u, valid
+    return obs, u, valid, e, lateral_speed(eps.obs)[e, t[:, 0]]

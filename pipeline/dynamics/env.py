@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from pipeline.contract import OBS_CHANNELS
-from pipeline.dynamics.data import EpisodeSet
+from pipeline.dynamics.data import EpisodeSet, lateral_speed
 from pipeline.dynamics.validate import Rollable
 from pipeline.sim.controllers import Controller
 
@@ -50,6 +50,9 @@ class ModelEnv:
         if braking_starts:  # only windows that end while the driver brakes (the part the policy controls)
             ok &= self.obs_data[..., I_FB] > BRAKING_N
         self.starts = ok.nonzero()
+        # a model in the plane starts from the car's lateral speed at the window's start (0 before the onset)
+        planar = getattr(getattr(model, "cfg", None), "planar", False)
+        self.lateral = lateral_speed(self.obs_data) if planar else None
         if not len(self.starts):
             raise ValueError("no episode offers an h-step window while moving; is the dataset empty?")
 
@@ -66,7 +69,10 @@ class ModelEnv:
         full = idx is None
         steps = torch.arange(-(self.h - 1), 1, device=self.device)
         window = self.obs_data[ep[:, None], t0[:, None] + steps[None]]
-        state = self.model.warm_up(window, generator=self.gen)
+        if self.lateral is None:
+            state = self.model.warm_up(window, generator=self.gen)
+        else:
+            state = self.model.warm_up(window, generator=self.gen, lateral=self.lateral[ep, t0 - (self.h - 1)])
         if isinstance(state, dict) and "u_prev" in state:  # ``valve_delay``: the code that acted before the start
             state["u_prev"] = self.u_data[ep, t0 - 1].long()
         if full:

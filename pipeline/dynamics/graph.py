@@ -14,6 +14,7 @@ from pipeline.contract import DYNAMIC_CHANNELS, OPERATIONAL_CHANNELS, PRESSURE_C
 
 BODY = ("ax", "ay", "az", "pitch_rate", "roll_rate", "yaw_rate")
 PHYSICS_PREDICTS = (*WHEEL_SPEED_CHANNELS, "v", "ax", "yaw_rate")  #: the chassis node's outputs (``physics.py``)
+PLANAR_PREDICTS = (*PHYSICS_PREDICTS, "ay")  #: in the plane (``dynamics.planar``) the chassis predicts ``ay`` too
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,19 @@ PHYSICS_GRAPH: tuple[Node, ...] = (
     Node("body", BODY[1:-1], (*BODY, "v", *WHEEL_SPEED_CHANNELS, *PRESSURE_CHANNELS, "steer"),
          (*WHEEL_SPEED_CHANNELS, "v", "ax", "yaw_rate", *PRESSURE_CHANNELS, "steer")),
 )
+#: ``dynamics.planar``: the chassis moves the body in the plane, so its lateral acceleration is the equations' (and
+#: scored against the recordings: the tyre's cornering stiffness is fitted by what the accelerometer reads)
+PLANAR_GRAPH: tuple[Node, ...] = (
+    PHYSICS_GRAPH[0],
+    Node("chassis", PLANAR_PREDICTS, (), PHYSICS_GRAPH[1].next_inputs, physics="chassis"),
+    Node("body", BODY[2:-1], PHYSICS_GRAPH[2].history, (*PHYSICS_GRAPH[2].next_inputs, "ay")),
+)
 GRAPHS = {"gru": GRAPH, "physics": PHYSICS_GRAPH}
+
+
+def graph_for(name: str, planar: bool = False) -> tuple[Node, ...]:
+    """The graph ``dynamics.graph`` names (``GRAPHS``); a physics graph in the plane with ``planar``."""
+    return PLANAR_GRAPH if name == "physics" and planar else GRAPHS[name]
 WORLD_MODES = ("run", "surface")  #: how a physics graph fits its worlds (``worlds.py``)
 
 

@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from pipeline.contract import DYNAMIC_CHANNELS, N_VALVE_CODES, OBS_CHANNELS, PHYSICAL_RANGE, WHEELS, Valve
-from pipeline.dynamics.graph import Node, topological_order
+from pipeline.dynamics.graph import PHYSICS_PREDICTS, PLANAR_PREDICTS, Node, topological_order
 from pipeline.dynamics.model_config import ModelConfig
 from pipeline.dynamics.physics import BrakingPhysics
 
@@ -79,10 +79,15 @@ class DynamicsModel(nn.Module):
         self.cfg = cfg
         self.order = topological_order(cfg.graph)
         self.nets = nn.ModuleDict({n.name: ModuleNet(n, cfg) for n in self.order if not n.physics})
+        chassis = [n.predicts for n in self.order if n.physics == "chassis"]
+        if chassis and chassis[0] != (PLANAR_PREDICTS if cfg.planar else PHYSICS_PREDICTS):
+            want = "PLANAR_PREDICTS" if cfg.planar else "PHYSICS_PREDICTS"
+            raise ValueError(f"the chassis node predicts {list(chassis[0])}: with planar = {cfg.planar} its equations "
+                             f"give graph.{want} (graph.graph_for)")
         if cfg.physics:
             self.physics = BrakingPhysics(len(cfg.worlds), cfg.substeps, cfg.sensor_lag, cfg.world_mode,
                                           cfg.surfaces, cfg.world_spread, cfg.pitch, cfg.valve_delay, cfg.known,
-                                          cfg.coupled, cfg.planar)
+                                          cfg.coupled, cfg.planar, cfg.materials, cfg.timing)
         if cfg.latent:
             self.prior = SequenceGaussian(len(OBS_CHANNELS), cfg)
             self.posterior = SequenceGaussian(len(OBS_CHANNELS) + N_VALVE_CODES * len(WHEELS) + 1, cfg)
@@ -106,17 +111,19 @@ class DynamicsModel(nn.Module):
         return (obs - self.obs_mean) / self.obs_std
 
     # --- recurrent state ----------------------------------------------------------------------------------
-    def warm_up(self, window: torch.Tensor, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+    def warm_up(self, window: torch.Tensor, generator: torch.Generator | None = None,
+                lateral: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """GRU states after reading a window of real observations ``(B, h, 18)`` (contract units), and with a
         latent the episode's ``z`` (key ``"z"``): a draw from the prior ``p(z | window)`` with ``generator``, else
         the prior's mean; with a physics graph the episode's world (key ``"world"``): one recorded world drawn with
-        ``generator``, else their mean (``BrakingPhysics.draw``)."""
+        ``generator``, else their mean (``BrakingPhysics.draw``); ``lateral (B,)``: the car's lateral speed at the
+        window's first sample (m/s; a physics graph in the plane; None: 0, ``BrakingPhysics.initial_truth``)."""
         x = self.norm_obs(window)
         state = {name: net.gru(x[..., net.hist_idx])[1][0] for name, net in self.nets.items()}
         if self.cfg.physics:
             state["world"] = self.physics.draw(len(window), generator, window.device)
             if self.cfg.sensor_lag or self.cfg.pitch or self.cfg.planar:
-                state["truth"] = self.physics.initial_truth(window)
+                state["truth"] = self.physics.initial_truth(window, lateral)
             if self.cfg.valve_delay:  # the code before the window's end: no control unless the caller sets it
                 state["u_prev"] = torch.full((len(window), len(WHEELS)), int(Valve.NO_CONTROL), device=window.device)
         if self.cfg.latent:

@@ -29,6 +29,9 @@ class ModelConfig:
     known: tuple[float, ...] = ()  #: a physics graph's gains from the car's data sheet (``datasheet.KEYS``; (): fitted)
     coupled: bool = False  #: a physics graph's body brakes with the tyre force at the wheels' new speeds
     planar: bool = False  #: a physics graph's body moves in the plane: it slides and spins (``planar.py``)
+    #: ``surface`` worlds built from road materials: ``(surface, left, right)`` each (``worlds.py``; (): none)
+    materials: tuple[tuple[str, str, str], ...] = ()
+    timing: tuple[float, ...] = ()  #: where a physics graph's lags and valve delay start (``physics.TIMING_KEYS``)
 
     @property
     def physics(self) -> bool:
@@ -48,7 +51,8 @@ class ModelConfig:
                    tuple(d.get("worlds", ())), d.get("substeps", 5), tuple(d.get("surfaces", ())),
                    d.get("sensor_lag", False), d.get("world_mode", "run"), d.get("world_spread", 0.1),
                    d.get("pitch", False), d.get("valve_delay", False), tuple(d.get("known", ())),
-                   d.get("coupled", False), d.get("planar", False))
+                   d.get("coupled", False), d.get("planar", False),
+                   tuple(tuple(m) for m in d.get("materials", ())), tuple(d.get("timing", ())))
 
 
 def _equations(node: dict) -> str:

@@ -37,6 +37,7 @@ from pipeline.dynamics import chassis, hydraulics
 from pipeline.dynamics.chassis import AXLE, CORNER0, I_AX, I_AY, I_FB, I_P, I_V, I_W, I_YAW, SIDE
 from pipeline.dynamics.datasheet import KEYS, LONGITUDINAL
 from pipeline.dynamics.graph import PHYSICS_PREDICTS as PREDICTS
+from pipeline.dynamics.graph import PLANAR_PREDICTS
 from pipeline.dynamics.hydraulics import HYD_INIT
 from pipeline.dynamics.planar import geometry as plane_geometry
 from pipeline.dynamics.worlds import LOG_RANGE, WorldTable
@@ -50,6 +51,10 @@ INIT = {"k": (1000.0, 1000.0), "b": (50.0, 50.0), "d": (1.0, 0.1), "psi_f0": 0.5
 PSI_LOGIT0 = math.log(INIT["psi_f0"] / (1.0 - INIT["psi_f0"]))  #: the front share's starting logit
 #: starting values of the body's pitch (fitted): natural frequency (Hz), damping ratio, accelerometer gravity gain
 PITCH_INIT = (1.5, 0.5, 0.04)
+STEP_MS = 1000.0 * DT_CONTROL
+#: ``dynamics.timing``: how late the ground speed and the wheel speeds are read, and how late a valve code acts,
+#: after the pressure readings (ms; the sensors' latencies and the CAN frames' ages): the fit's starting point
+TIMING_KEYS = ("ground_speed_ms", "wheels_ms", "valve_ms")
 LAG_CHANNELS = [0, 1, 1, 1, 1]  #: the truth state's columns (v, w_fl..w_rr) -> their lag (ground speed, wheels)
 __all__ = ["CORNER0", "LOG_RANGE", "BrakingPhysics"]
 
@@ -57,13 +62,16 @@ __all__ = ["CORNER0", "LOG_RANGE", "BrakingPhysics"]
 class BrakingPhysics(WorldTable):
     """The physics node: ``worlds`` fitted worlds (one per training episode; ``mode``, ``surfaces`` and ``spread``
     as in ``worlds.py``), ``substeps`` per control step; ``known``: the car's data-sheet gains (``datasheet.py``),
-    which are then not fitted; ``coupled``: the body brakes with the tyre force at the wheels' new speeds."""
+    which are then not fitted; ``coupled``: the body brakes with the tyre force at the wheels' new speeds;
+    ``materials``: the road materials of the surfaces (``worlds.py``); ``timing``: where the fitted sensor lags
+    and valve delay start (``TIMING_KEYS``, ms after the pressure readings)."""
 
     def __init__(self, worlds: int, substeps: int = 5, sensor_lag: bool = False, mode: str = "run",
                  surfaces: tuple[str, ...] = (), spread: float = 0.1, pitch: bool = False,
                  valve_delay: bool = False, known: tuple[float, ...] = (), coupled: bool = False,
-                 planar: bool = False) -> None:
-        super().__init__(worlds, mode, surfaces, spread)
+                 planar: bool = False, materials: tuple[tuple[str, str, str], ...] = (),
+                 timing: tuple[float, ...] = ()) -> None:
+        super().__init__(worlds, mode, surfaces, spread, materials)
         self.substeps, self.coupled, self.planar, self.sheet = substeps, coupled, planar, bool(known)
         if planar and len(known) < len(KEYS):
             raise ValueError("a car in the plane (dynamics.planar) needs its data sheet (dynamics.car)")
@@ -75,17 +83,20 @@ class BrakingPhysics(WorldTable):
         if pitch:  # log multiples of PITCH_INIT
             self.log_pitch = nn.Parameter(torch.zeros(3))
             self.register_buffer("pitch0", torch.tensor(PITCH_INIT), persistent=False)
-        if valve_delay:  # the logit of the delay's share of a step (0.5 before fitting)
-            self.delay_raw = nn.Parameter(torch.zeros(()))
-        if sensor_lag:  # ground speed, wheel speeds: the logit of the lag's share of a step (0.5 before fitting)
-            self.lag_raw = nn.Parameter(torch.zeros(2))
+        # where the fitted timing starts (``timing``: ground speed, wheels, valve in ms; (): half a step each)
+        start = [math.log(t / (STEP_MS - t)) for t in timing] if timing else [0.0, 0.0, 0.0]
+        if valve_delay:  # the logit of the delay's share of a step
+            self.delay_raw = nn.Parameter(torch.tensor(start[2]))
+        if sensor_lag:  # ground speed, wheel speeds: the logit of the lag's share of a step
+            self.lag_raw = nn.Parameter(torch.tensor(start[:2]))
         # every gain is positive: value = start * exp(parameter), the parameter starts at 0
         self.log_k, self.log_b, self.log_d = (nn.Parameter(torch.zeros(2)) for _ in range(3))
         self.log_c = nn.Parameter(torch.zeros(2))
         self.psi_raw = nn.Parameter(torch.zeros(2))  # front static share, load transfer (logit / log)
         self.log_yaw = nn.Parameter(torch.zeros(3))  # yaw moment gain, yaw damping, steering gain
         self.ax_offset = nn.Parameter(torch.zeros(()))
-        self.log_std = nn.Parameter(torch.full((len(PREDICTS),), -1.0))  # of the normalised one-step deltas
+        # of the normalised one-step deltas of the chassis' outputs (``graph.PLANAR_PREDICTS`` in the plane)
+        self.log_std = nn.Parameter(torch.full((len(PLANAR_PREDICTS if planar else PREDICTS),), -1.0))
         self.log_mc = nn.Parameter(torch.zeros(3))  # master gain, preload, limit
         self.log_orifice = nn.Parameter(torch.zeros(2, 3))  # per axle: no control, increase, decrease
         self.p_log_std = nn.Parameter(torch.full((len(PRESSURE_CHANNELS),), -1.0))
@@ -111,12 +122,14 @@ class BrakingPhysics(WorldTable):
         """The fitted lag of the ground speed and of the wheel speeds ``(2,)``, in 20 ms steps (0: none)."""
         return torch.sigmoid(self.lag_raw) if self.sensor_lag else self.log_c.new_zeros(2)
 
-    def initial_truth(self, window: torch.Tensor) -> torch.Tensor:
+    def initial_truth(self, window: torch.Tensor, lateral: torch.Tensor | None = None) -> torch.Tensor:
         """The car's own state ``(B, 5 + 2 pitch + 2 planar)`` at the end of a window ``(B, h, 18)`` of readings
         (contract units) that lag by ``lags``: its speeds (v, w_fl..w_rr; m/s), the last reading moved on by its lag
         times the last change; with ``pitch`` then the suspension's state ``(x, x')`` (m/s², m/s³): its response
         run over the window's accelerometer readings; with ``planar`` then the lateral speed (m/s), ``a_y - v r``
-        summed over the window from 0, and the lateral acceleration (m/s², the last reading)."""
+        summed over the window from ``lateral (B,)``, its value at the window's first sample (m/s; None: 0, right
+        for a window that starts on the straight before the brake onset; ``data.lateral_speed``), and the lateral
+        acceleration (m/s², the last reading)."""
         cols = [I_V, *I_W]
         last, prev = window[:, -1, cols], window[:, -2, cols]
         state = [(last + self.lags()[LAG_CHANNELS] * (last - prev)).clamp_min(0.0) / KMH_PER_MS]
@@ -128,9 +141,10 @@ class BrakingPhysics(WorldTable):
                 for _ in range(self.substeps):
                     x, rate = self._suspension(x, rate, ax[:, t], wn, zeta, DT_CONTROL / self.substeps)
             state += [x[:, None], rate[:, None]]
-        if self.planar:  # the lateral speed from the window's accelerometer and yaw rate, 0 at its start; ay
+        if self.planar:  # the lateral speed on from its value at the window's start (``lateral``); the last a_y
             side = window[:, :-1, I_AY] - window[:, :-1, I_V] / KMH_PER_MS * window[:, :-1, I_YAW]
-            state += [DT_CONTROL * side.sum(1, keepdim=True), window[:, -1, [I_AY]]]
+            vy = DT_CONTROL * side.sum(1, keepdim=True)
+            state += [vy if lateral is None else vy + lateral[:, None], window[:, -1, [I_AY]]]
         return torch.cat(state, 1)
 
     def pitch_gains(self) -> torch.Tensor:

@@ -20,6 +20,7 @@ import torch
 from pipeline.contract import G
 
 FRONT = torch.tensor([1.0, 1.0, 0.0, 0.0])  #: fl, fr, rl, rr: steered
+SLIP_EPS = 1e-6  #: the combined slip of a free-rolling wheel going straight: ``|s|`` is never exactly 0
 
 
 def geometry(x_front: float, x_rear: float, half_track: float, yaw_gain: float, steering_ratio: float,
@@ -51,7 +52,7 @@ def combined_slip(mu: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]
     """The normalised tyre force along the wheel (braking positive) and across it (along the lateral slip), and its
     stiffness ``d(along)/d(s_x)`` (>= 0: the wheel's implicit step uses it), from the slips ``(B, 4)`` and the
     curve ``mu(|s|) -> (mu, dmu/ds >= 0)``."""
-    sig = torch.sqrt(sx * sx + sy * sy) + 1e-9
+    sig = torch.sqrt(sx * sx + sy * sy + SLIP_EPS * SLIP_EPS)  # smooth at 0: sqrt's gradient there is infinite
     m, dm = mu(sig)
     ux, uy = sx / sig, sy / sig
     return m * ux, m * uy, dm * ux * ux + m / sig * uy * uy

@@ -37,6 +37,11 @@ class DynamicsConfig:
     car: Any = None  #: ``physics`` only: the car's data sheet (``pipeline/dynamics/datasheet.py``); None: gains fitted
     coupled: bool = False  #: ``physics`` only: the body brakes with the tyre force after the wheels' sub-step
     planar: bool = False  #: ``physics`` only, with ``car``: the body moves in the plane (``planar.py``)
+    #: ``surface`` worlds only: a surface's road materials, ``{surface: [left, right]}`` (``worlds.py``); None: none
+    materials: Any = None
+    #: ``physics`` only: where the fitted sensor lags and valve delay start, ``{ground_speed_ms, wheels_ms,
+    #: valve_ms}`` after the pressure readings (``physics.TIMING_KEYS``); None: half a step each
+    timing: Any = None
     train: Any = None  # TrainParams
     baselines: bool = True
     ensemble_members: int = param(7, ge=1)
@@ -56,6 +61,36 @@ class DynamicsConfig:
             raise ValueError(f"dynamics.car: {self.car!r} is not a mapping of the car's data sheet (or null)")
         return DataSheet.from_mapping(self.car).gains()
 
+    def timing_start(self) -> tuple[float, ...]:
+        """``timing`` as ``(ground speed, wheels, valve)`` ms; () when none is given or the graph is GRU."""
+        from pipeline.dynamics.physics import STEP_MS, TIMING_KEYS
+
+        if self.timing is None or self.graph != "physics":
+            return ()
+        if not isinstance(self.timing, dict) or sorted(self.timing) != sorted(TIMING_KEYS):
+            raise ValueError(f"dynamics.timing: {self.timing!r} is not a mapping of {', '.join(TIMING_KEYS)} (or "
+                             "null)")
+        bad = [k for k in TIMING_KEYS if not isinstance(self.timing[k], int | float) or isinstance(
+            self.timing[k], bool) or not 0.0 < self.timing[k] < STEP_MS]
+        if bad:
+            raise ValueError(f"dynamics.timing: {', '.join(bad)} must be a number of ms strictly between 0 and "
+                             f"{STEP_MS:g} (one step)")
+        return tuple(float(self.timing[k]) for k in TIMING_KEYS)
+
+    def road_materials(self) -> tuple[tuple[str, str, str], ...]:
+        """``materials`` as ``((surface, left, right), ...)``; () when none are given or the graph is GRU."""
+        if self.materials is None or self.graph != "physics":
+            return ()
+        ok = isinstance(self.materials, dict) and all(
+            isinstance(v, list | tuple) and len(v) == 2 and all(isinstance(x, str) and x for x in v)
+            for v in self.materials.values())
+        if not ok:
+            raise ValueError(f"dynamics.materials: {self.materials!r} is not a mapping of surface -> [left, right] "
+                             "road materials (or null)")
+        if self.worlds != "surface":
+            raise ValueError("dynamics.materials: road materials build surface worlds; set dynamics.worlds: surface")
+        return tuple((str(k), v[0], v[1]) for k, v in self.materials.items())
+
     def resolved_device(self) -> str:
         import torch
 
@@ -74,6 +109,8 @@ def dynamics_config(params: dict, source: str = "params") -> DynamicsConfig:
     cfg = DynamicsConfig(**kw, train=TrainParams(**tp))
     try:
         cfg.known_gains()
+        cfg.road_materials()
+        cfg.timing_start()
     except ValueError as e:
         _raise(source, [str(e)])
     if cfg.planar and cfg.graph == "physics" and cfg.car is None:

@@ -55,12 +55,14 @@ def horizon(epoch: int, p: TrainParams) -> int:
 
 
 def rollout_loss(model: DynamicsModel, obs: torch.Tensor, u: torch.Tensor, valid: torch.Tensor,
-                 kl_weight: float = 1.0, world: torch.Tensor | None = None) -> torch.Tensor:
+                 kl_weight: float = 1.0, world: torch.Tensor | None = None, lateral: torch.Tensor | None = None
+                 ) -> torch.Tensor:
     """Mean NLL over the ``m`` roll-out steps of windows from :func:`sample_windows` (plus the latent's KL); a
-    physics graph rolls each window out in its own episode's world (``world (B, 6)``, ``worlds.py``)."""
+    physics graph rolls each window out in its own episode's world (``world (B, 6)``, ``worlds.py``), in the
+    plane from the car's lateral speed at the window's start (``lateral (B,)``, m/s)."""
     h = model.cfg.h
     m = valid.shape[1]
-    state = model.warm_up(obs[:, :h])
+    state = model.warm_up(obs[:, :h], lateral=lateral)
     if isinstance(state, dict) and "u_prev" in state:  # the recorded code before the first predicted step
         state["u_prev"] = u[:, h - 2]
     if model.cfg.physics:
@@ -133,9 +135,10 @@ def train(model: DynamicsModel, train_eps: EpisodeSet, p: TrainParams,
         model.train()
         losses = []
         for _ in range(per_epoch):
-            obs, u, valid, e = (t.to(device) for t in sample_windows(train_eps, p.batch, model.cfg.h, m, gen, True))
+            obs, u, valid, e, vy0 = (t.to(device) for t in sample_windows(train_eps, p.batch, model.cfg.h, m, gen,
+                                                                               True))
             world = model.physics.worlds(e) if model.cfg.physics else None
-            loss = rollout_loss(model, obs, u, valid, p.kl_weight, world)
+            loss = rollout_loss(model, obs, u, valid, p.kl_weight, world, vy0)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), p.grad_clip)
@@ -196,8 +199,9 @@ def fit_worlds(model: DynamicsModel, eps: EpisodeSet, steps: int = 60, m: int = 
     try:
         with torch.enable_grad():  # also inside a validation under no_grad
             for _ in range(steps):
-                obs, u, valid, e = (t.to(raw.device) for t in sample_windows(eps, batch, model.cfg.h, m, gen, True))
-                loss = rollout_loss(model, obs, u, valid, world=ph.relevel(start[e], raw[e], known[e]))
+                obs, u, valid, e, vy0 = (t.to(raw.device) for t in sample_windows(eps, batch, model.cfg.h, m, gen,
+                                                                                   True))
+                loss = rollout_loss(model, obs, u, valid, world=ph.relevel(start[e], raw[e], known[e]), lateral=vy0)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()

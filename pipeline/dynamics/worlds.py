@@ -12,7 +12,11 @@ them (``dynamics.worlds``):
   shape per side, and each run's level within a factor ``exp(+-spread)`` (0.1: about +-10 %, the track's
   day-to-day change) of its surface's. Runs of every controller on one road must then be one curve, so the curve's
   rise (held runs) and its fall-off (locked runs) are both identified. A run without a label has a level of its
-  own; the unlabelled runs share one shape.
+  own; the unlabelled runs share one shape. With ``materials`` (``dynamics.materials``, e.g. ``{split: [high,
+  low]}``) a surface is built from road materials, one per side: a surface not named there is one material under
+  both sides, a split surface the named surfaces' materials side by side, so that the split runs' low side has the
+  level and the curve of the low runs (fitted from all of them) and not a curve of its own (without it: a = 2.4-3.7
+  on the split runs' low side, 10-13 on the low runs, the road's 38; ``bench/RESULTS.md``).
 
 Either way a model episode draws one recorded run's world and keeps it to its end: one of the roads the car has
 shown, not a blend of them; the policy does not see it.
@@ -50,34 +54,62 @@ def groups_of(surfaces: tuple[str, ...], n: int) -> tuple[list[int], list[int]]:
     return level, shape
 
 
+def sides_of(surfaces: tuple[str, ...], n: int, materials: tuple[tuple[str, str, str], ...]
+             ) -> tuple[list[list[int]], list[list[int]], int, int]:
+    """Per world and side (left, right) its material's level slot and shape slot, and the numbers of slots, for
+    ``materials`` ``((surface, left, right), ...)``: a named surface runs on those two materials, any other label
+    on its own under both sides; an unlabelled world has levels of its own (one per side), the unlabelled worlds
+    one shape."""
+    named = {m[0]: (m[1], m[2]) for m in materials}
+    levels: dict[str, int] = {}
+    shapes: dict[str, int] = {}
+    level, shape = [], []
+    for i in range(n):
+        label = surfaces[i] if i < len(surfaces) else ""
+        pair = named.get(label, (label, label)) if label else (f"\0{i}.left", f"\0{i}.right")
+        level.append([levels.setdefault(x, len(levels)) for x in pair])
+        shape.append([shapes.setdefault(x if label else "", len(shapes)) for x in pair])
+    return level, shape, len(levels), len(shapes)
+
+
 class WorldTable(nn.Module):
     """The fitted worlds of ``n`` recorded runs (``mode`` and ``spread`` as in the module docstring)."""
 
-    def __init__(self, n: int, mode: str = "run", surfaces: tuple[str, ...] = (), spread: float = 0.1) -> None:
+    def __init__(self, n: int, mode: str = "run", surfaces: tuple[str, ...] = (), spread: float = 0.1,
+                 materials: tuple[tuple[str, str, str], ...] = ()) -> None:
         super().__init__()
         if mode not in MODES:
             raise ValueError(f"unknown worlds mode {mode!r}; known: {', '.join(MODES)}")
+        if materials and mode != "surface":
+            raise ValueError("road materials (dynamics.materials) build surface worlds: they need worlds: surface")
         self.mode, self.spread, self.labels = mode, spread, tuple(surfaces)
         n = max(n, 1)
         # run: log multiples of WORLD_INIT per run; surface: each run's deviation, spread * tanh(.) in log
         self.world = nn.Parameter(torch.zeros(n, len(WORLD_INIT)))
-        if mode == "run":
-            self.shape = nn.Parameter(torch.zeros(2))  # log multiples of SHAPE_INIT, one shape for all
-        else:
-            level, shape = groups_of(self.labels, n)
-            self.register_buffer("group", torch.tensor(level), persistent=False)
-            self.register_buffer("shape_group", torch.tensor(shape), persistent=False)
-            self.group_world = nn.Parameter(torch.zeros(max(level) + 1, 2))  # log multiples: mu_left, mu_right
-            self.group_shape = nn.Parameter(torch.zeros(max(shape) + 1, 2, 2))  # (side, a | b) log multiples
         self.register_buffer("w0", torch.tensor(WORLD_INIT), persistent=False)
         self.register_buffer("shape0", torch.tensor(SHAPE_INIT), persistent=False)
         self.pool: torch.Tensor | None = None  #: worlds a draw may pick (None: all); see ``use_worlds``
+        if mode == "run":
+            self.shape = nn.Parameter(torch.zeros(2))  # log multiples of SHAPE_INIT, one shape for all
+            return
+        if materials:  # a slot per material: level (log multiple), shape (a | b log multiples)
+            level, shape, n_level, n_shape = sides_of(self.labels, n, materials)
+            self.group_world = nn.Parameter(torch.zeros(n_level, 1))
+            self.group_shape = nn.Parameter(torch.zeros(n_shape, 1, 2))
+        else:  # a slot per surface label and side
+            group, shape_group = groups_of(self.labels, n)
+            level = [[2 * g, 2 * g + 1] for g in group]
+            shape = [[2 * g, 2 * g + 1] for g in shape_group]
+            self.group_world = nn.Parameter(torch.zeros(max(group) + 1, 2))  # log multiples: mu_left, mu_right
+            self.group_shape = nn.Parameter(torch.zeros(max(shape_group) + 1, 2, 2))  # (side, a | b) log multiples
+        self.register_buffer("level_slot", torch.tensor(level), persistent=False)  # (n, side)
+        self.register_buffer("shape_slot", torch.tensor(shape), persistent=False)  # (n, side)
 
     def _rows(self, rows: torch.Tensor, deviation: torch.Tensor) -> torch.Tensor:
         """World rows ``(n, 6)`` of the groups of recorded runs ``rows (n,)`` with log deviations ``(n, 2)`` of
         the level."""
-        mu = self.w0 * gain(self.group_world[self.group[rows]] + deviation)
-        shape = self.shape0 * gain(self.group_shape[self.shape_group[rows]])  # (n, side, a | b)
+        mu = self.w0 * gain(self.group_world.reshape(-1)[self.level_slot[rows]] + deviation)
+        shape = self.shape0 * gain(self.group_shape.reshape(-1, 2)[self.shape_slot[rows]])  # (n, side, a | b)
         return torch.cat([mu, shape[..., 0], shape[..., 1]], 1)
 
     def deviation(self, raw: torch.Tensor) -> torch.Tensor:

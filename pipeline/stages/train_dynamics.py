@@ -30,7 +30,7 @@ from pipeline.dynamics import checkpoint
 from pipeline.dynamics.baselines import MLPEnsemble, train_ensemble
 from pipeline.dynamics.closed_loop import LOCK_WEIGHT, by_controller, loop_error, rule_by_surface
 from pipeline.dynamics.data import Normaliser, load_split
-from pipeline.dynamics.graph import GRAPHS, draw
+from pipeline.dynamics.graph import draw, graph_for
 from pipeline.dynamics.model import DynamicsModel, ModelConfig
 from pipeline.dynamics.train import fit_worlds, train
 from pipeline.dynamics.validate import GROUPS, HORIZONS, error_curve, metrics, plot_rollout, rollout
@@ -65,11 +65,12 @@ def run(params_path: str | Path = "params.yaml", decoded: str | Path = "data/dec
     labels = manifest.set_index("episode_id")["surface"].fillna("").astype(str)
     surfaces = labels.reindex(list(train_eps.ids)).fillna("")
     val_surfaces = list(labels.reindex(list(val_eps.ids)).fillna(""))
-    mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, GRAPHS[cfg.graph], cfg.latent,
+    mcfg = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, graph_for(cfg.graph, cfg.planar), cfg.latent,
                        tuple(train_eps.ids) if physics else (), cfg.substeps,
                        tuple(surfaces) if physics else (), physics and cfg.sensor_lag, cfg.worlds,
                        cfg.world_spread, physics and cfg.pitch, physics and cfg.valve_delay, cfg.known_gains(),
-                       physics and cfg.coupled, physics and cfg.planar)
+                       physics and cfg.coupled, physics and cfg.planar, cfg.road_materials(),
+                       cfg.timing_start())
     gru = ModelConfig(cfg.h, cfg.hidden, cfg.fc, cfg.dropout, latent=cfg.latent)  # the paper's graph (baselines)
     digest = dataset_digest(manifest)
 

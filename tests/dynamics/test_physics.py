@@ -236,7 +236,7 @@ def test_the_fit_tells_the_surfaces_apart_and_each_surface_draws_its_own_worlds(
     gen = torch.Generator().manual_seed(0)
     with torch.enable_grad():
         for _ in range(150):
-            obs, u, valid, e = sample_windows(tr, 64, 20, 4, gen, True)
+            obs, u, valid, e, _ = sample_windows(tr, 64, 20, 4, gen, True)
             loss = rollout_loss(model, obs, u, valid, world=model.physics.worlds(e))
             opt.zero_grad()
             loss.backward()
