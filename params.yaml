@@ -1,10 +1,11 @@
 # ReinVBC parameters, grouped by stage: each DVC stage lists exactly the keys it reads.
 # Profiles (profiles/*.yaml) overlay these values: `reinvbc params --profile tiny --write params.yaml`.
 collect:
-  campaign: paper36            # folder under data/raw/
-  controllers: [rule, random]  # the paper's data-collection policies (also: random_hold[_all], bench/RESULTS.md)
+  campaign: abs54              # folder under data/raw/ (paper profile: paper36)
+  controllers: [rule, random, abs]  # the paper's data-collection policies and the production ABS (paper: [rule,
+                               #   random]; also random_hold[_all]; bench/RESULTS.md "The grid a step late")
   scenarios: [high_adhesion_straight, low_adhesion_straight, split_friction_straight]
-  runs_per_cell: 6             # per controller x surface: 5 train + 1 validation (36 runs)
+  runs_per_cell: 6             # per controller x surface: 5 train + 1 validation (54 runs; the paper's 36)
   val_runs_per_cell: 1
   speed_kmh: 40.0              # braking speed of data collection
   speed_jitter_kmh: 1.5        # run-to-run variation (uniform +-)
@@ -28,6 +29,8 @@ decode:
   segment: applications        # applications: brake applications to standstill; whole: each log as gap-free
                                #   segments (checking a logger / map / car; not for training); `decode --whole-log`
   min_segment_s: 1.0           # whole: shortest segment kept (s)
+  grid_offset_ms: 9.0          # grid instants this long after each valve command frame: a row holds the command and the samples
+                               #   it was decided from (-1: just before the frame, 10 ms older; docs/can.md)
   workers: 2                   # logs decoded in parallel
   val_share: 0.1667            # validation share for logs without a run sheet (hash-assigned)
   strict: false                # fail when any log is quarantined
@@ -48,15 +51,28 @@ dynamics:
   graph: physics               # physics = hydraulics, wheels, speed, yaw as equations; gru = the paper's four GRU modules (bench/RESULTS.md)
   substeps: 5                  # physics graph only: sub-steps of its equations per 20 ms step
   sensor_lag: true             # physics graph only: speed sensors read late, the roll-out carries the car's speeds (bench/RESULTS.md)
-  worlds: run                  # physics graph only: run = a free friction level per run; surface = one world and tyre shape per recorded surface
+  worlds: surface              # physics graph only: run = a free friction level per run; surface = one world and tyre shape per recorded surface
   world_spread: 0.1            # surface worlds only: a run's friction level within exp(+-0.1) of its surface's
-  pitch: false                 # physics graph only: the wheel loads follow the body's pitch, the accelerometer tilts (bench/RESULTS.md)
-  valve_delay: false           # physics graph only: a valve code acts a fitted share of a step late (bench/RESULTS.md)
-  car: null                    # physics graph only: the car's data sheet (known wheel, brake, load, resistance gains; docs/can.md)
-  coupled: false               # physics graph only: the body brakes with the tyre force after the wheels' sub-step (bench/RESULTS.md)
-  planar: false                # physics graph only, with car: the body slides and spins in the plane (bench/RESULTS.md)
-  materials: null              # surface worlds only: a surface's road materials per side, e.g. {split: [high, low]} (bench/RESULTS.md)
-  timing: null                 # physics graph only: where the fitted lags start, ms after the pressure readings, e.g. {ground_speed_ms: 15.5, wheels_ms: 5.5, valve_ms: 18.5}
+  pitch: true                  # physics graph only: the wheel loads follow the body's pitch, the accelerometer tilts (bench/RESULTS.md)
+  valve_delay: true            # physics graph only: a valve code acts a fitted share of a step late (bench/RESULTS.md)
+  car:                         # physics graph only: the car's data sheet (known wheel, brake, load, resistance gains; docs/can.md);
+    brake_gain_nm_per_mpa: [250.0, 100.0]  #   null: fitted. The test car's; put your car's here
+    cg_height_m: 0.62
+    cg_to_front_m: 1.1
+    drag_area_m2: 0.95
+    front_roll_share: 0.55
+    mass_kg: 1630.0
+    rolling_radius_m: 0.35
+    rolling_resistance: 0.012
+    steering_ratio: 15.5
+    track_m: 1.58
+    wheel_inertia_kgm2: [1.4, 1.2]
+    wheelbase_m: 2.68
+    yaw_inertia_kgm2: 2750.0
+  coupled: true                # physics graph only: the body brakes with the tyre force after the wheels' sub-step (bench/RESULTS.md)
+  planar: true                 # physics graph only, with car: the body slides and spins in the plane (bench/RESULTS.md)
+  materials: {split: [high, low]}  # surface worlds only: a surface's road materials per side (bench/RESULTS.md)
+  timing: {ground_speed_ms: 16.0, wheels_ms: 6.0, valve_ms: 7.0}  # physics graph only: where the fitted lags start, ms after the pressure readings (bench/bus_timing.py)
   kl_weight: 30.0              # latent only: weight of its KL term (1 = the ELBO)
   epochs: 30                   # paper profile: 1000
   batch: 128

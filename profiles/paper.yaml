@@ -1,6 +1,7 @@
 # Paper profile: the appendix hyper-parameters (Tables "Hyper-parameters ..."); sized for a GPU.
 collect:
   campaign: paper36
+  controllers: [rule, random]  # the paper's 36 runs (the default adds the production ABS's)
 dynamics:
   graph: gru            # the paper's four GRU modules (pinned: the default is the physics graph)
   select: open_loop     # the best validation roll-out is kept (the default: the best closed loop within 10 % of it)

@@ -116,7 +116,7 @@ def test_make_repro_runs_a_profile_for_one_run_only(tmp_path):
     """``make repro PROFILE=tiny`` runs tiny, and the plain ``make repro`` after it the default profile, with
     ``params.yaml`` (comments and all) unchanged in git; a profile a killed run left in force is taken back by the
     next plain ``make repro``. ``REPRO_ARGS="--dry decode"``: dvc prints decode's command (which names the
-    campaign, tiny or paper36) instead of running the pipeline."""
+    campaign, tiny or abs54) instead of running the pipeline."""
     dst = tmp_path / "proj"
     env = _git_copy(dst)
     # this interpreter's environment as the Makefile's BIN; -o: never (re)install it
@@ -138,12 +138,12 @@ def test_make_repro_runs_a_profile_for_one_run_only(tmp_path):
     assert (dst / "params.yaml").read_bytes() == OWN and clean()
     out = run()
     assert "profile default: params.yaml is your own" in out
-    assert "reinvbc decode data/raw/paper36 " in out and "data/raw/tiny" not in out
+    assert "reinvbc decode data/raw/abs54 " in out and "data/raw/tiny" not in out
     assert (dst / "params.yaml").read_bytes() == OWN and clean()
     # a run killed with tiny in force (the state `reinvbc params --use tiny` leaves): the next one is the default
     subprocess.run([sys.executable, "-m", "pipeline.cli", "params", "--use", "tiny"], cwd=dst, env=env, check=True,
                    capture_output=True)
     assert not clean()
     out = run("PROFILE=default")
-    assert "profile 'tiny' taken back" in out and "reinvbc decode data/raw/paper36 " in out
+    assert "profile 'tiny' taken back" in out and "reinvbc decode data/raw/abs54 " in out
     assert (dst / "params.yaml").read_bytes() == OWN and clean()

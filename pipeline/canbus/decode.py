@@ -44,6 +44,11 @@ class DecodeParams:
     v_eps_kmh: float = param(1.0, gt=0.0)  #: standstill below (km/h)
     segment: str = param("applications", choices=SEGMENT_MODES)
     min_segment_s: float = param(1.0, gt=0.0)  #: s
+    #: ms after each valve command frame where its grid instant sits (``resample.py``): -1 puts the instant just
+    #: before the frame (what a controller reading the bus would see); 9 lets the frames with the samples the
+    #: command was decided from arrive (the test car sends them within 6 ms of it, its 10 ms samples' next
+    #: frames 10 ms later)
+    grid_offset_ms: float = param(9.0, gt=-20.0, lt=20.0)
     limits: QualityLimits = field(default_factory=QualityLimits)
 
     def __post_init__(self) -> None:
@@ -190,11 +195,13 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
     if rep.fatal:
         return res
 
-    # Grid: anchored just before the first valve command, so each command frame opens its own grid step.
+    # Grid: each instant grid_offset_ms after a valve command frame (anchored on the first), its row's code that
+    # frame's command (the latest sent before the instant's half-step around the frame: robust to bus jitter).
     ctrl_ts = [samples[c][0] for c in ACTION_CHANNELS if c in samples]
     t_first = min(s[0][0] for s in samples.values())
     t_last = max(s[0][-1] for s in samples.values())
-    anchor = (ctrl_ts[0][0] - 0.001) if ctrl_ts else t_first
+    offset = prm.grid_offset_ms / 1000.0
+    anchor = (ctrl_ts[0][0] + offset) if ctrl_ts else t_first
     anchor -= GRID_DT * np.floor((anchor - t_first) / GRID_DT)
     g = grid(anchor, t_last)
     res.grid_t0_s = float(anchor)
@@ -204,8 +211,8 @@ def decode_log(path: str | Path, db: Database, smap: SignalMap, prm: DecodeParam
             continue
         ts, vals, period = samples[c]
         max_age = lim.max_gap_periods * period
-        cols[c] = hold(ts, vals, g + GRID_DT, max_age, before=True) if c in ACTION_CHANNELS \
-            else hold(ts, vals, g, max_age)
+        cols[c] = hold(ts, vals, g - offset + GRID_DT / 2, max_age, before=True) \
+            if c in ACTION_CHANNELS else hold(ts, vals, g, max_age)
     rep.notes += [x for x in (az_convention_note(cols, prm.v_eps_kmh),) if x]
     cut = cut_episodes(cols, prm)
     res.episodes, res.partial_applications, res.dropped = cut.episodes, cut.partial, cut.dropped

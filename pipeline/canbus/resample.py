@@ -4,9 +4,12 @@ Policy (the controller sees only the past):
 
 - an observation channel's value at grid time ``t_k`` is its latest valid sample at or before ``t_k``
   (zero-order hold, never interpolated from the future);
-- a control channel's value at ``t_k`` is the command in effect during ``[t_k, t_k + dt)``: the latest command
-  frame sent before ``t_k + dt`` — the decision taken with the observation at ``t_k`` (the HCU keeps executing
-  the last command it received);
+- a control channel's value at ``t_k`` is the command of the valve command frame the instant belongs to: the grid
+  is placed ``decode.grid_offset_ms`` after the command frames (``decode.py``), so that a row holds the command
+  and the samples it was decided from. A controller reads its sensors when it decides, and the bus carries those
+  samples in frames sent up to a sample period after the command frame: an instant just before the command frame
+  (offset -1 ms) holds samples 10 ms older than the decision's, and a code then seems to act most of a step late
+  (the fitted valve delay 18 ms of 20, and a model in closed loop a step slower than the car; ``bench/RESULTS.md``);
 - gaps: a held value expires after 3 periods of its message; past that the grid holds NaN and an episode that
   contains NaN is dropped with the reason recorded.
 """

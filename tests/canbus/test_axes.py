@@ -1,6 +1,8 @@
 """The vertical-acceleration convention: the contract's az is gravity-compensated (about 0 at rest); a raw IMU
 (+9.81 m/s^2 at rest) is caught by decode and converted by the map's offset."""
 
+import re
+
 import numpy as np
 import pytest
 import yaml
@@ -39,7 +41,8 @@ def test_a_raw_imu_az_is_named_with_the_offset_to_add(testcar, raw_imu_log):
     db, smap = testcar
     res = decode_log(raw_imu_log, db, smap)
     note, = _az_notes(res.report.as_dict())
-    assert "+9.8" in note and "at rest" in note and "add offset: -9.80665" in note
+    assert "at rest" in note and "add offset: -9.80665" in note
+    assert float(re.search(r"az reads ([+-][0-9.]+)", note).group(1)) == pytest.approx(G, abs=0.05)
     (a, df), = res.episodes
     assert np.median(df["az"][a.stop - a.start:]) == pytest.approx(G, abs=0.1)
 

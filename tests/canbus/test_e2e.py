@@ -4,7 +4,7 @@ nibble sum, XOR; counters of other widths; clear errors for entries that cannot 
 import numpy as np
 import pytest
 from cantools.database.can import Message, Signal
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipeline.canbus.checksums import J1850_POLY, crc8_autosar, crc8_j1850, crc8_rows
@@ -33,6 +33,7 @@ def test_crc8_check_values():
     assert crc8_j1850(b"") == 0x00
 
 
+@settings(deadline=None)  # a busy 2-core runner takes longer than hypothesis's 200 ms for one example
 @given(st.lists(st.binary(min_size=7, max_size=7), min_size=1, max_size=50))
 def test_vectorised_crc_equals_the_scalar_one(rows):
     assert crc8_rows(_rows(rows), J1850_POLY).tolist() == [crc8_j1850(r) for r in rows]
@@ -116,6 +117,7 @@ def _honda_message(frame_id: int, extended: bool) -> Message:
 
 
 @pytest.mark.parametrize("frame_id,extended", [(0x1FA, False), (0x18DAB0F1, True)])
+@settings(deadline=None)
 @given(payloads=st.lists(st.binary(min_size=8, max_size=8), min_size=1, max_size=30))
 def test_honda_nibble_equals_the_reference_on_raw_bytes(frame_id, extended, payloads):
     msg = _honda_message(frame_id, extended)

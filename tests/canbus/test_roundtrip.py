@@ -124,3 +124,29 @@ def test_reader_counts_error_remote_fd_and_extended_frames(fixtures_dir):
     assert rep.n_fd_frames == 2 and rep.n_extended > 0 and len(frames.t) == 12
     frames, rep = read_frames(fixtures_dir / "logs" / "test_CanFdMessage64.asc")
     assert frames.length.max() == 64 and frames.data.shape[1] == 64
+
+
+@pytest.mark.parametrize("offset_ms", [9.0, -1.0])
+def test_a_decoded_row_holds_the_command_and_the_samples_it_was_decided_from(trace, testcar, tmp_path, offset_ms):
+    """The car's controller decides each code from its 50 Hz sample (``trace.frames[:, ::2]``); decoded with the
+    default grid offset every row equals that sample within the DBC's resolution and holds that code. A grid just
+    before the command frame (-1 ms, the old one) holds samples 10 ms older: the wheel speeds under ``abs`` then
+    differ by far more than their resolution."""
+    from pipeline.canbus.decode import DecodeParams, decode_log
+
+    db, smap = testcar
+    path = write_log(tmp_path / "run.blf", _encode(trace, testcar))
+    (a, cols), = decode_log(path, db, smap, DecodeParams(grid_offset_ms=offset_ms)).episodes
+    frames = trace.frames[0, :int(trace.n_frames[0]):2]
+    codes = np.stack([cols[c] for c in ACTION_CHANNELS], 1)
+    n = len(codes)
+    # the episode's first row is a control instant of the car: the one whose commands match from there on
+    start = next(s for s in range(len(trace.commands[0]) - n + 1)
+                 if (trace.commands[0, s:s + n] == codes).all())
+    for c in ("v", "w_fl", "w_rr", "ax", "p_fl", "p_rl", "f_brake"):
+        err = np.abs(cols[c] - frames[start:start + n, OBS_CHANNELS.index(c)])
+        res = db.get_message_by_name(smap.channels[c].message).get_signal_by_name(smap.channels[c].signal).scale
+        if offset_ms > 0:
+            assert err.max() <= res * 0.5 + 1e-6, c
+        elif c.startswith("w_"):
+            assert err.max() > 50 * res, c

@@ -153,27 +153,28 @@ def test_the_model_environment_starts_from_the_recorded_previous_code():
 
 
 def test_the_fitted_timing_starts_where_the_bus_puts_it_and_saves_and_loads():
-    """``dynamics.timing``: the ground speed read 15.5 ms and the wheels 5.5 ms after the pressures, a code acting
-    18.5 ms into its step (the decoded test car's; ``bench/RESULTS.md``) are where the fit starts; without it half
-    a step each."""
+    """``dynamics.timing``: the ground speed read 16 ms and the wheels 6 ms after the pressures, a code acting 7 ms
+    into its step (the decoded test car's; ``bench/RESULTS.md``) are where the fit starts; without it half a step
+    each."""
     from pipeline.config import load_params
     from pipeline.dynamics.stage_params import dynamics_config
     from pipeline.schema import ConfigError
 
     cfg = ModelConfig(h=4, hidden=8, fc=(8,), graph=PHYSICS_GRAPH, worlds=("a",), sensor_lag=True, valve_delay=True,
-                      timing=(15.5, 5.5, 18.5))
+                      timing=(16.0, 6.0, 7.0))
     back = DynamicsModel(ModelConfig.from_json(cfg.to_json())).physics
     with torch.no_grad():
-        assert (20.0 * back.lags()).tolist() == pytest.approx([15.5, 5.5], abs=1e-4)
-        assert 20.0 * float(back.delay()) == pytest.approx(18.5, abs=1e-4)
+        assert (20.0 * back.lags()).tolist() == pytest.approx([16.0, 6.0], abs=1e-4)
+        assert 20.0 * float(back.delay()) == pytest.approx(7.0, abs=1e-4)
         plain = BrakingPhysics(1, sensor_lag=True, valve_delay=True)
         assert (20.0 * plain.lags()).tolist() == [10.0, 10.0] and 20.0 * float(plain.delay()) == 10.0
     params = load_params("params.yaml")
-    params["dynamics"].update(graph="physics", timing={"ground_speed_ms": 15.5, "wheels_ms": 5.5, "valve_ms": 18.5})
-    assert dynamics_config(params).timing_start() == (15.5, 5.5, 18.5)
+    params["dynamics"].update(graph="physics", timing={"ground_speed_ms": 16.0, "wheels_ms": 6.0, "valve_ms": 7.0})
+    assert dynamics_config(params).timing_start() == (16.0, 6.0, 7.0)
     for bad, message in (({"ground_speed_ms": 15.5}, "not a mapping of ground_speed_ms, wheels_ms, valve_ms"),
                          ({"ground_speed_ms": 15.5, "wheels_ms": 0, "valve_ms": 25}, "wheels_ms, valve_ms must be")):
         params["dynamics"]["timing"] = bad
         with pytest.raises(ConfigError, match=message) as e:
             dynamics_config(params)
         assert "\n" not in str(e.value).strip()
+

@@ -33,7 +33,7 @@ def model(episodes, norm):
 @pytest.mark.parametrize("design", [{}, {"decisions": "slip", "aug_mode": "scale", "input_scales": "floored",
                                          "heading_weight": 5.0, "slip_band": (0.05, 0.3)}])
 def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episodes, design):
-    env = ModelEnv(model, episodes[0], 20, 8, h_max=30, braking_starts=True)
+    env = ModelEnv(model, episodes[0], 20, 8, h_max=15, braking_starts=True)  # every window sees episodes end
     seen = []
 
     def evaluate(policy):
@@ -42,7 +42,7 @@ def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episode
 
     norm = {"obs_mean": model.obs_mean, "obs_std": model.obs_std}
     _, recs = train_policy(env, norm, 15.5, 2.68, PolicyTrainParams(envs=8, iterations=60, warmup_iterations=10,
-                                                                    h_max=30, eval_every=20, buffer=1024, **design),
+                                                                    h_max=15, eval_every=20, buffer=1024, **design),
                            SACParams(hidden=(16,), batch=16), evaluate, progress=False)
     assert [r["iteration"] for r in recs] == [20, 40, 60]
     assert [r["sim.score"] for r in recs] == [1.0, 2.0, 3.0]
@@ -57,7 +57,7 @@ def test_loop_logs_each_window_with_consistent_returns_and_checks(model, episode
             assert r["reward_paper"] <= terms + 1e-3
         else:
             assert r["reward_paper"] == pytest.approx(terms, abs=1e-3)
-        assert 1 <= r["length"] <= 30 and r["reward_speed"] < 0 and r["reward_slip"] <= 0
+        assert 1 <= r["length"] <= 15 and r["reward_speed"] < 0 and r["reward_slip"] <= 0
         assert (r["reward_heading"] < 0) == bool(design)
 
 
