@@ -59,13 +59,14 @@ def copy(registry, tmp_path) -> Path:
     return Path(shutil.copytree(registry / "bundle", tmp_path / "b"))
 
 
-def corrupted(policy: Policy, seed: int = 0) -> Policy:
-    """The policy with noise on every actor weight: corrupted weights (the issue's SIL run stopped in 12 m, 127 deg)."""
+def corrupted(policy: Policy, seed: int = 0, scale: float = 0.5) -> Policy:
+    """The policy with noise of std ``scale`` on every actor weight: corrupted weights (at 0.5 the issue's SIL run
+    stopped in 12 m, 127 deg)."""
     torch.manual_seed(seed)
     bad = policy.frozen()
     with torch.no_grad():
         for p in bad.actor.parameters():
-            p.add_(torch.randn_like(p) * 0.5)
+            p.add_(torch.randn_like(p) * scale)
     return bad
 
 
@@ -183,7 +184,9 @@ def test_an_export_altered_and_rehashed_is_refused_against_the_registered_weight
 def test_weights_swapped_with_their_exports_are_not_the_registered_ones(home, copy, policy, capsys):
     """Everything in the bundle consistent — corrupted weights, their exports, every hash recomputed — but the
     registry's tag names other weights: refused; with --unverified it runs, loudly."""
-    bad = corrupted(policy, seed=1)
+    # other weights, not wild ones: at 0.5 the logits grow so large that the ONNX export's float32 rounding can pass
+    # the runtimes' 1e-3 tolerance and refuse the --unverified run below for a reason this test is not about
+    bad = corrupted(policy, seed=1, scale=0.1)
     checkpoint.save(bad, copy / WEIGHTS_DIR, (8, 8))
     export_onnx(bad, copy / "policy.onnx")
     export_torchscript(bad, copy / "policy.ts")
